@@ -1,0 +1,5 @@
+import sys
+
+from m3pdsl.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1179 @@
+"""The front end's semantic pass: resolve names, type parameters, check geometry and couplings.
+
+It walks the AST once, collecting *every* diagnostic before it stops (MiniZinc's habit), and
+builds the IR when nothing is wrong. Each diagnostic names the offending span and says how to
+fix it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+from m3pdsl.compiler import catalog
+from m3pdsl.compiler.catalog import Kind, ParamSpec
+from m3pdsl.diagnostics import Diagnostic, Severity, Span
+from m3pdsl.geometry import shapes
+from m3pdsl.grammar import ast
+from m3pdsl.ir import models as ir
+
+TOL = 1e-9
+
+
+def _suggest(word: str, options) -> str | None:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def _did_you_mean(word: str, options, what: str) -> str:
+    options = sorted(set(options))
+    best = _suggest(word, options)
+    listing = ", ".join(f"`{o}`" for o in options) if options else "none"
+    if best:
+        return f"did you mean `{best}`? {what}: {listing}"
+    return f"{what}: {listing}"
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+@dataclass
+class _Decl:
+    kind: str  # obstacle | object | agent | point
+    span: Span
+    node: object
+
+
+@dataclass
+class _AgentInfo:
+    decl: ast.AgentDecl
+    modality: str
+    values: dict = field(default_factory=dict)  # ir field -> typed value
+    param_spans: dict = field(default_factory=dict)  # key -> span
+    instructions: list = field(default_factory=list)
+
+
+class _UnionFind:
+    """Point quantities joined by couplings; each class may carry one fixed position."""
+
+    def __init__(self):
+        self.parent: dict[str, str] = {}
+
+    def find(self, x: str) -> str:
+        self.parent.setdefault(x, x)
+        root = x
+        while self.parent[root] != root:
+            root = self.parent[root]
+        while self.parent[x] != root:
+            self.parent[x], x = root, self.parent[x]
+        return root
+
+    def union(self, a: str, b: str) -> None:
+        ra, rb = self.find(a), self.find(b)
+        if ra != rb:
+            self.parent[ra] = rb
+
+
+class Checker:
+    def __init__(self, mission: ast.Mission):
+        self.mission = mission
+        self.diags: list[Diagnostic] = []
+        self.dim = 2
+        self.decls: dict[str, _Decl] = {}
+        self.obstacle_shapes: dict[str, shapes.ConvexShape] = {}
+        self.object_shapes: dict[str, shapes.ConvexShape] = {}
+        self.agents: dict[str, _AgentInfo] = {}
+        self.points: dict[str, tuple[float, ...] | None] = {}
+        self.uf = _UnionFind()
+        self.fixed: dict[
+            str, tuple[tuple[float, ...], Span, str]
+        ] = {}  # root -> (value, span, who)
+        self.referenced: set[str] = set()
+
+    # -- reporting ---------------------------------------------------------------------------
+    def error(self, code: str, message: str, span: Span | None, hint: str | None = None) -> None:
+        self.diags.append(Diagnostic(code, message, span, hint))
+
+    def warn(self, code: str, message: str, span: Span | None, hint: str | None = None) -> None:
+        self.diags.append(Diagnostic(code, message, span, hint, Severity.WARNING))
+
+    @property
+    def failed(self) -> bool:
+        return any(d.is_error for d in self.diags)
+
+    # -- values ------------------------------------------------------------------------------
+    def number(self, n: ast.Num, what: str) -> float | None:
+        if not math.isfinite(n.value):
+            self.error(
+                "E303", f"{what} is not a finite number", n.span, "write a number of sensible size"
+            )
+            return None
+        return n.value
+
+    def vector(self, v: ast.Vec, what: str, dim: int | None = None) -> tuple[float, ...] | None:
+        want = self.dim if dim is None else dim
+        if len(v.items) != want:
+            self.error(
+                "E302",
+                f"{what} has {len(v.items)} coordinates, but the workspace is {self.dim}D",
+                v.span,
+                f"write {want} coordinates, e.g. `{_fmt([0.0] * want)}`",
+            )
+            return None
+        vals = [self.number(n, what) for n in v.items]
+        return None if any(x is None for x in vals) else tuple(vals)
+
+    def in_free_space(self, p: tuple[float, ...], what: str, span: Span) -> None:
+        """A fixed point must lie in the workspace and outside every obstacle."""
+        lo, hi = self.ws_lower, self.ws_upper
+        if any(x < a - TOL or x > b + TOL for x, a, b in zip(p, lo, hi, strict=True)):
+            self.error(
+                "E405",
+                f"{what} {_fmt(p)} is outside the workspace {_fmt(lo)} .. {_fmt(hi)}",
+                span,
+                "move the point inside the workspace or enlarge the workspace",
+            )
+            return
+        for name, shape in self.obstacle_shapes.items():
+            if shape.dim == len(p) and shape.contains(p, tol=TOL):
+                self.error(
+                    "E406",
+                    f"{what} {_fmt(p)} is inside obstacle `{name}`",
+                    span,
+                    f"move the point out of `{name}` (its bounds are "
+                    f"{_fmt(shape.bounds()[0])} .. {_fmt(shape.bounds()[1])})",
+                )
+                return
+
+    # -- the passes --------------------------------------------------------------------------
+    def run(self) -> ir.Mission | None:
+        stmts = self.mission.statements
+        by_kind: dict[type, list] = defaultdict(list)
+        for s in stmts:
+            by_kind[type(s)].append(s)
+
+        workspace = self.check_workspace(by_kind[ast.Workspace])
+        self.declare_names(stmts)
+        obstacles = [self.check_obstacle(o) for o in by_kind[ast.ObstacleDecl]]
+        objects = [self.check_object(o) for o in by_kind[ast.ObjectDecl]]
+        points = [self.check_point(p) for p in by_kind[ast.PointDecl]]
+        for a in by_kind[ast.AgentDecl]:
+            self.check_agent(a)
+        couplings = [self.check_coupling(c) for c in by_kind[ast.Coupling]]
+        self.check_determined()
+        self.check_agent_geometry()
+        distances = [self.check_distance(d) for d in by_kind[ast.Distance]]
+        objective = self.check_objective(by_kind[ast.Objective])
+        settings = self.check_settings(by_kind[ast.SettingsBlock])
+        if not by_kind[ast.AgentDecl]:
+            self.error(
+                "E305",
+                "the mission has no agent",
+                Span(1, 1, 1, 2, 0, 1),
+                "declare one, e.g. `agent drone : uav { start (0, 0) goal (1, 1) }`",
+            )
+        self.check_unused_points()
+        if self.failed or workspace is None:
+            return None
+        return ir.Mission(
+            workspace=workspace,
+            obstacles=obstacles,
+            objects=objects,
+            agents=[self.agent_ir(info) for info in self.agents.values()],
+            points=points,
+            couplings=couplings,
+            distances=distances,
+            objective=objective,
+            discretization=settings.get("discretize"),
+            solve=settings.get("solve"),
+        )
+
+    # workspace ---------------------------------------------------------------------------------
+    def check_workspace(self, found: list[ast.Workspace]) -> ir.Workspace | None:
+        self.ws_lower, self.ws_upper = (-math.inf,) * 3, (math.inf,) * 3
+        if not found:
+            self.error(
+                "E305",
+                "the mission has no workspace",
+                Span(1, 1, 1, 2, 0, 1),
+                "add one first, e.g. `workspace [-3, 3] x [-3, 3]`",
+            )
+            return None
+        for extra in found[1:]:
+            self.error(
+                "E305",
+                "the workspace is declared twice",
+                extra.span,
+                f"keep one `workspace` (the first is at line {found[0].span.line})",
+            )
+        ws = found[0]
+        if len(ws.intervals) not in (2, 3):
+            self.error(
+                "E302",
+                f"a workspace is 2D or 3D, this one has {len(ws.intervals)} intervals",
+                ws.span,
+                "write `[x0, x1] x [y0, y1]`, or add `x [z0, z1]` for 3D",
+            )
+            return None
+        self.dim = len(ws.intervals)
+        lo, hi = [], []
+        ok = True
+        for iv in ws.intervals:
+            a, b = self.number(iv.low, "a bound"), self.number(iv.high, "a bound")
+            if a is None or b is None:
+                ok = False
+                continue
+            if not a < b:
+                self.error(
+                    "E401",
+                    f"the interval [{a:g}, {b:g}] is empty: its lower bound must be below its upper bound",
+                    iv.span,
+                    f"swap the bounds: `[{min(a, b):g}, {max(a, b):g}]`" if a != b else "widen it",
+                )
+                ok = False
+            lo.append(a)
+            hi.append(b)
+        if not ok:
+            return None
+        self.ws_lower, self.ws_upper = tuple(lo), tuple(hi)
+        return ir.Workspace(lower=list(lo), upper=list(hi))
+
+    # names -------------------------------------------------------------------------------------
+    def declare_names(self, stmts) -> None:
+        kinds = {
+            ast.ObstacleDecl: "obstacle",
+            ast.ObjectDecl: "object",
+            ast.AgentDecl: "agent",
+            ast.PointDecl: "point",
+        }
+        for s in stmts:
+            kind = kinds.get(type(s))
+            if kind is None:
+                continue
+            name = s.name.text
+            if name in self.decls:
+                first = self.decls[name]
+                self.error(
+                    "E202",
+                    f"`{name}` is declared twice (first as {first.kind} at line {first.span.line})",
+                    s.name.span,
+                    "give each obstacle, object, agent and point its own name",
+                )
+                continue
+            self.decls[name] = _Decl(kind, s.name.span, s)
+
+    def names_of(self, kind: str) -> list[str]:
+        return [n for n, d in self.decls.items() if d.kind == kind]
+
+    def _owns(self, node) -> bool:
+        """Whether this node is the declaration that got its name (not a duplicate)."""
+        d = self.decls.get(node.name.text)
+        return d is not None and d.node is node
+
+    # shapes ------------------------------------------------------------------------------------
+    def check_shape(self, shape: ast.Shape, what: str, planar: bool):
+        if isinstance(shape, ast.Box):
+            dim = self.dim if not planar else 2
+            if planar and self.dim != 2:
+                self.error(
+                    "E302", f"{what} must be planar", shape.span, "objects live in a 2D workspace"
+                )
+                return None, None
+            lo = self.vector(shape.lower, f"the lower corner of {what}", dim)
+            hi = self.vector(shape.upper, f"the upper corner of {what}", dim)
+            if lo is None or hi is None:
+                return None, None
+            if any(a >= b for a, b in zip(lo, hi, strict=True)):
+                self.error(
+                    "E402",
+                    f"{what} is empty: its lower corner {_fmt(lo)} is not below its upper corner {_fmt(hi)} in every coordinate",
+                    shape.span,
+                    f"write the lower corner first: `box {_fmt(map(min, lo, hi))} .. {_fmt(map(max, lo, hi))}`",
+                )
+                return None, None
+            return ir.Box(lower=list(lo), upper=list(hi)), shapes.box(lo, hi)
+        if self.dim != 2:
+            self.error(
+                "E302",
+                f"{what} is a polygon, but polygons are planar and the workspace is {self.dim}D",
+                shape.span,
+                "use `box (x0, y0, z0) .. (x1, y1, z1)` in a 3D workspace",
+            )
+            return None, None
+        verts = [self.vector(v, f"a vertex of {what}", 2) for v in shape.vertices]
+        if any(v is None for v in verts):
+            return None, None
+        problem = shapes.polygon_problem(verts)
+        if problem is not None:
+            code = "E403" if "convex" in problem or "simple" in problem else "E404"
+            self.error(
+                code,
+                f"{what}: {problem}",
+                shape.span,
+                "list the vertices of a convex polygon in order around it (either direction); "
+                "split a non-convex obstacle into convex parts",
+            )
+            return None, None
+        return ir.Polygon(vertices=[list(v) for v in verts]), shapes.polygon(verts)
+
+    def _check_inside_workspace(self, shape: shapes.ConvexShape, what: str, span: Span) -> None:
+        lo, hi = shape.bounds()
+        wlo, whi = self.ws_lower[: shape.dim], self.ws_upper[: shape.dim]
+        if any(
+            h <= a + TOL or low >= b - TOL for low, h, a, b in zip(lo, hi, wlo, whi, strict=True)
+        ):
+            self.error(
+                "E409",
+                f"{what} lies entirely outside the workspace",
+                span,
+                "move it inside the workspace or remove it",
+            )
+
+    def check_obstacle(self, o: ast.ObstacleDecl) -> ir.Obstacle | None:
+        shape_ir, shape = self.check_shape(o.shape, f"obstacle `{o.name.text}`", planar=False)
+        if shape is not None:
+            self._check_inside_workspace(shape, f"obstacle `{o.name.text}`", o.shape.span)
+            if self._owns(o):
+                self.obstacle_shapes[o.name.text] = shape
+        return ir.Obstacle(name=o.name.text, shape=shape_ir) if shape_ir else None
+
+    def check_object(self, o: ast.ObjectDecl) -> ir.GraspObject | None:
+        what = f"object `{o.name.text}`"
+        shape_ir, shape = self.check_shape(o.shape, what, planar=True)
+        if shape is None:
+            return None
+        self._check_inside_workspace(shape, what, o.shape.span)
+        for name, obs in self.obstacle_shapes.items():
+            if obs.dim == shape.dim and shapes.overlap_depth(shape, obs) > TOL:
+                self.error(
+                    "E410",
+                    f"{what} overlaps obstacle `{name}`",
+                    o.shape.span,
+                    "objects and obstacles must not intersect: move one of them",
+                )
+        if self._owns(o):
+            self.object_shapes[o.name.text] = shape
+        return ir.GraspObject(name=o.name.text, shape=shape_ir)
+
+    # points --------------------------------------------------------------------------------------
+    def check_point(self, p: ast.PointDecl) -> ir.SharedPoint | None:
+        name = p.name.text
+        if p.position is None:
+            if self._owns(p):
+                self.points[name] = None
+            return ir.SharedPoint(name=name)
+        pos = self.vector(p.position, f"point `{name}`")
+        if pos is None:
+            return None
+        self.in_free_space(pos, f"point `{name}`", p.position.span)
+        if self._owns(p):
+            self.points[name] = pos
+            self.fix(name, pos, p.position.span, f"point `{name}`")
+        return ir.SharedPoint(name=name, position=list(pos))
+
+    def fix(self, node: str, value, span: Span, who: str) -> None:
+        """Give a coupling class a fixed position; two different ones over-determine it."""
+        root = self.uf.find(node)
+        if root in self.fixed:
+            old, old_span, old_who = self.fixed[root]
+            if max(abs(a - b) for a, b in zip(old, value, strict=True)) > 1e-9:
+                self.error(
+                    "E502",
+                    f"{who} is fixed at {_fmt(value)}, but is coupled to {old_who}, fixed at {_fmt(old)} (line {old_span.line})",
+                    span,
+                    "a coupled quantity can have one position: remove one of the two, or free a point with `point NAME free`",
+                )
+            return
+        self.fixed[root] = (tuple(value), span, who)
+
+    def join(self, a: str, b: str, span: Span, who: str) -> None:
+        ra, rb = self.uf.find(a), self.uf.find(b)
+        if ra == rb:
+            return
+        fa, fb = self.fixed.pop(ra, None), self.fixed.pop(rb, None)
+        self.uf.union(a, b)
+        root = self.uf.find(b)
+        if (
+            fa is not None
+            and fb is not None
+            and max(abs(x - y) for x, y in zip(fa[0], fb[0], strict=True)) > 1e-9
+        ):
+            self.error(
+                "E502",
+                f"{who} is over-determined: {fa[2]} is fixed at {_fmt(fa[0])} (line {fa[1].line}) "
+                f"and {fb[2]} at {_fmt(fb[0])} (line {fb[1].line})",
+                span,
+                "a coupled quantity can have one position: remove one of the two, or free a point with `point NAME free`",
+            )
+        if fa is not None or fb is not None:
+            self.fixed[root] = fa if fa is not None else fb
+
+    def fixed_value(self, node: str):
+        f = self.fixed.get(self.uf.find(node))
+        return None if f is None else f[0]
+
+    # agents --------------------------------------------------------------------------------------
+    def check_agent(self, a: ast.AgentDecl) -> None:
+        modality = a.modality.text
+        info = _AgentInfo(a, modality)
+        specs = {s.key: s for s in catalog.MODALITY_PARAMS[modality]}
+        label = f"{modality} `{a.name.text}`"
+        owns = self._owns(a)
+        for item in a.items:
+            if isinstance(item, ast.Instruction):
+                self.check_instruction(item, info, label)
+                continue
+            key = item.key.text
+            spec = specs.get(key)
+            if spec is None:
+                self.error(
+                    "E203",
+                    f"{label} takes no parameter `{key}`",
+                    item.key.span,
+                    _did_you_mean(key, specs, f"{modality} takes"),
+                )
+                continue
+            if key in info.param_spans:
+                self.error(
+                    "E204",
+                    f"{label} has `{key}` twice (first at line {info.param_spans[key].line})",
+                    item.span,
+                    "keep one",
+                )
+                continue
+            info.param_spans[key] = item.span
+            value = self.param_value(spec, item, label, agent=a.name.text if owns else None)
+            if value is not None:
+                info.values[spec.ir_field] = value
+        for spec in specs.values():
+            if spec.required and spec.key not in info.param_spans:
+                example = {
+                    Kind.FLOATS: "[0.8, 0.6]",
+                    Kind.OBJECT: (self.names_of("object") or ["cup"])[0],
+                    Kind.INT: "2",
+                    Kind.FLOAT: "0.5",
+                }.get(spec.kind, "...")
+                self.error(
+                    "E205",
+                    f"{label} needs `{spec.key}` ({spec.doc})",
+                    a.name.span,
+                    f"add `{spec.key} {example}` inside the braces",
+                )
+        if modality in catalog.PLANAR and self.dim != 2:
+            self.error(
+                "E302",
+                f"{label} is planar, but the workspace is {self.dim}D",
+                a.modality.span,
+                "only uav agents fly in a 3D workspace; use `workspace [x0, x1] x [y0, y1]`",
+            )
+        if modality == "fingers":
+            count, mu = info.values.get("count"), info.values.get("friction")
+            if count is not None and mu == 0 and count < 4:
+                self.error(
+                    "E303",
+                    f"{label}: without friction a planar grasp needs at least 4 contacts, got {count}",
+                    info.param_spans["count"],
+                    "set `count 4` or give a positive `friction`",
+                )
+        if owns:
+            self.agents[a.name.text] = info
+
+    def param_value(self, spec: ParamSpec, item: ast.Param, label: str, agent: str | None):
+        """Type one parameter by its spec; a point parameter may reference another quantity."""
+        v = item.value
+        what = f"`{spec.key}` of {label}"
+
+        def wrong(expected: str):
+            self.error(
+                "E301",
+                f"{what} must be {expected}",
+                v.span,
+                f"for example `{spec.key} {_EXAMPLE[spec.kind]}`",
+            )
+
+        def ranged(x: float) -> bool:
+            if spec.minimum is None:
+                return True
+            bad = x <= spec.minimum if spec.strict else x < spec.minimum
+            if bad:
+                self.error(
+                    "E303",
+                    f"{what} must be {spec.range_text()}, got {x:g}",
+                    v.span,
+                    f"use a value {spec.range_text()}",
+                )
+            return not bad
+
+        if spec.kind is Kind.POINT:
+            if isinstance(v, ast.Vec):
+                p = self.vector(v, what)
+                if p is None:
+                    return None
+                self.in_free_space(p, what, v.span)
+                if agent is not None:
+                    self.fix(f"{agent}.{spec.key}", p, v.span, what)
+                return list(p)
+            if isinstance(v, ast.Ref):
+                target = self.resolve_ref(v, what)
+                if target is None:
+                    return None
+                if agent is not None:
+                    self.couple(
+                        f"{agent}.{spec.key}",
+                        target,
+                        v.span,
+                        what,
+                        lhs_kind=self.decl_modality(agent),
+                        lhs_q=spec.key,
+                    )
+                return ir.Ref(name=v.name.text, quantity=v.attr.text if v.attr else None)
+            wrong(catalog.KIND_TEXT[Kind.POINT])
+            return None
+        if spec.kind in (Kind.INT, Kind.FLOAT):
+            if not isinstance(v, ast.Num):
+                wrong(catalog.KIND_TEXT[spec.kind])
+                return None
+            x = self.number(v, what)
+            if x is None:
+                return None
+            if spec.kind is Kind.INT:
+                if x != int(x):
+                    self.error(
+                        "E303",
+                        f"{what} must be an integer, got {x:g}",
+                        v.span,
+                        f"write `{spec.key} {max(int(spec.minimum or 0), round(x))}`",
+                    )
+                    return None
+                return int(x) if ranged(x) else None
+            return x if ranged(x) else None
+        if spec.kind is Kind.FLOATS:
+            if not isinstance(v, ast.ListVal) or any(not isinstance(e, ast.Num) for e in v.items):
+                wrong(catalog.KIND_TEXT[Kind.FLOATS])
+                return None
+            if not v.items:
+                self.error(
+                    "E303",
+                    f"{what} is empty",
+                    v.span,
+                    f"list at least one value, e.g. `{spec.key} [0.8, 0.6]`",
+                )
+                return None
+            vals = []
+            for e in v.items:
+                x = self.number(e, what)
+                if x is None:
+                    return None
+                if spec.minimum is not None and (
+                    x <= spec.minimum if spec.strict else x < spec.minimum
+                ):
+                    self.error(
+                        "E303",
+                        f"every entry of {what} must be {spec.range_text()}, got {x:g}",
+                        e.span,
+                        "use positive lengths",
+                    )
+                    return None
+                vals.append(x)
+            return vals
+        if spec.kind is Kind.OBJECT:
+            if not isinstance(v, ast.Ref) or v.attr is not None:
+                wrong(catalog.KIND_TEXT[Kind.OBJECT])
+                return None
+            name = v.name.text
+            d = self.decls.get(name)
+            if d is None:
+                self.error(
+                    "E201",
+                    f"unknown object `{name}`",
+                    v.span,
+                    _did_you_mean(name, self.names_of("object"), "objects"),
+                )
+                return None
+            if d.kind != "object":
+                self.error(
+                    "E207",
+                    f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}, not an object",
+                    v.span,
+                    f"declare what is grasped with `object {name} = polygon [...]`"
+                    + (
+                        f"; objects: {', '.join(self.names_of('object'))}"
+                        if self.names_of("object")
+                        else ""
+                    ),
+                )
+                return None
+            return name
+        if spec.kind is Kind.WORD:
+            if not isinstance(v, ast.Ref) or v.attr is not None or v.name.text not in spec.words:
+                text = v.text if isinstance(v, ast.Ref) else "this value"
+                self.error(
+                    "E304",
+                    f"{what} cannot be `{text}`"
+                    if isinstance(v, ast.Ref)
+                    else f"{what} must be a word",
+                    v.span,
+                    _did_you_mean(text, spec.words, "choose one of"),
+                )
+                return None
+            return v.name.text
+        raise AssertionError(spec.kind)
+
+    def decl_modality(self, agent: str) -> str | None:
+        d = self.decls.get(agent)
+        return d.node.modality.text if d is not None and d.kind == "agent" else None
+
+    # references and couplings ------------------------------------------------------------------
+    def resolve_ref(self, r: ast.Ref, what: str) -> tuple[str, str | None, str | None] | None:
+        """(node id, modality or None, quantity or None) for a point or an agent quantity."""
+        name = r.name.text
+        d = self.decls.get(name)
+        if d is None:
+            options = self.names_of("point") + [
+                f"{a}.{q}"
+                for a in self.names_of("agent")
+                for q in catalog.QUANTITIES[self.decl_modality(a)]
+            ]
+            self.error(
+                "E201",
+                f"unknown name `{name}` in {what}",
+                r.name.span,
+                _did_you_mean(name, options, "points and quantities"),
+            )
+            return None
+        if d.kind == "agent":
+            modality = d.node.modality.text
+            qs = catalog.QUANTITIES[modality]
+            if r.attr is None:
+                self.error(
+                    "E206",
+                    f"`{name}` is an agent; name one of its quantities",
+                    r.span,
+                    "write " + " or ".join(f"`{name}.{q}`" for q in qs),
+                )
+                return None
+            if r.attr.text not in qs:
+                self.error(
+                    "E206",
+                    f"{modality} `{name}` has no point quantity `{r.attr.text}`",
+                    r.attr.span,
+                    _did_you_mean(r.attr.text, qs, f"quantities of {modality}"),
+                )
+                return None
+            self.referenced.add(name)
+            return f"{name}.{r.attr.text}", modality, r.attr.text
+        if d.kind == "point":
+            if r.attr is not None:
+                self.error(
+                    "E206", f"point `{name}` has no quantities", r.span, f"write just `{name}`"
+                )
+                return None
+            self.referenced.add(name)
+            return name, None, None
+        self.error(
+            "E207",
+            f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}; {what} needs a point",
+            r.span,
+            "name a shared point (`point NAME free`) or an agent quantity like `drone.goal`",
+        )
+        return None
+
+    def couple(
+        self, lhs: str, rhs: tuple, span: Span, what: str, lhs_kind: str | None, lhs_q: str | None
+    ) -> None:
+        node, rkind, rq = rhs
+        if node == lhs:
+            self.error(
+                "E501",
+                f"{what} is coupled to itself",
+                span,
+                "couple it to another quantity or point",
+            )
+            return
+        pairs = [((lhs_kind, lhs_q), (rkind, rq)), ((rkind, rq), (lhs_kind, lhs_q))]
+        for (_ak, aq), (bk, bq) in pairs:
+            if aq == "contact" and bk is not None and (bk, bq) not in catalog.CONTACT_PARTNERS:
+                self.error(
+                    "E501",
+                    f"{what}: a grasp contact cannot be coupled to {bk}'s `{bq}`",
+                    span,
+                    "a contact is held by an arm's tip: couple it to `ARM.target` (or to a shared point)",
+                )
+                return
+        if (lhs_kind or rkind) and self.dim != 2 and ({lhs_kind, rkind} & catalog.PLANAR):
+            return  # the planar-agent error already explains the dimension mismatch
+        self.join(lhs, node, span, what)
+
+    def check_coupling(self, c: ast.Coupling) -> ir.Coupling | None:
+        left = self.resolve_ref(c.lhs, "a coupling")
+        if left is None:
+            if isinstance(c.rhs, ast.Ref):
+                self.resolve_ref(c.rhs, "a coupling")
+            return None
+        node, kind, q = left
+        if isinstance(c.rhs, ast.Vec):
+            p = self.vector(c.rhs, f"`{c.lhs.text}`")
+            if p is None:
+                return None
+            self.in_free_space(p, f"`{c.lhs.text}`", c.rhs.span)
+            self.fix(node, p, c.rhs.span, f"`{c.lhs.text}`")
+            rhs = list(p)
+        else:
+            right = self.resolve_ref(c.rhs, "a coupling")
+            if right is None:
+                return None
+            self.couple(node, right, c.span, f"coupling `{c.lhs.text} = {c.rhs.text}`", kind, q)
+            rhs = ir.Ref(name=c.rhs.name.text, quantity=c.rhs.attr.text if c.rhs.attr else None)
+        return ir.Coupling(
+            lhs=ir.Ref(name=c.lhs.name.text, quantity=c.lhs.attr.text if c.lhs.attr else None),
+            rhs=rhs,
+        )
+
+    def coupled(self, node: str) -> bool:
+        """Whether a quantity is joined to anything else (so another agent or point decides it)."""
+        root = self.uf.find(node)
+        return any(self.uf.find(other) == root for other in list(self.uf.parent) if other != node)
+
+    def check_determined(self) -> None:
+        for name, info in self.agents.items():
+            for q in catalog.REQUIRED_POINTS[info.modality]:
+                node = f"{name}.{q}"
+                if q in info.param_spans or self.coupled(node):
+                    continue
+                self.error(
+                    "E503",
+                    f"{info.modality} `{name}` has no `{q}`",
+                    info.decl.name.span,
+                    f"give `{q} (x, y)` in its block or couple it, e.g. `{name}.{q} = POINT`",
+                )
+
+    # geometry that needs couplings resolved ------------------------------------------------------
+    def check_agent_geometry(self) -> None:
+        for name, info in self.agents.items():
+            m = info.modality
+            if m == "uav":
+                s, g = self.fixed_value(f"{name}.start"), self.fixed_value(f"{name}.goal")
+                if (
+                    s is not None
+                    and g is not None
+                    and max(abs(a - b) for a, b in zip(s, g, strict=True)) < 1e-9
+                ):
+                    self.error(
+                        "E408",
+                        f"uav `{name}` starts where it ends, at {_fmt(s)}",
+                        info.decl.name.span,
+                        "give distinct start and goal",
+                    )
+            elif m == "biped":
+                left, right = self.fixed_value(f"{name}.left"), self.fixed_value(f"{name}.right")
+                if left is not None and right is not None and math.dist(left, right) < 1e-9:
+                    self.error(
+                        "E408",
+                        f"biped `{name}` has both feet at {_fmt(left)}",
+                        info.decl.name.span,
+                        "place the left and right foot apart",
+                    )
+            elif m in ("arm", "gripper"):
+                self.check_reach(name, info)
+
+    def check_reach(self, name: str, info: _AgentInfo) -> None:
+        links = info.values.get("links")
+        base = self.fixed_value(f"{name}.base")
+        if not links or base is None:
+            return
+        reach = sum(links)
+        inner = max(0.0, 2 * max(links) - reach)
+        label = f"{info.modality} `{name}`"
+        if info.modality == "arm":
+            target = self.fixed_value(f"{name}.target")
+            span = info.param_spans.get("target", info.decl.name.span)
+            if target is None:
+                obj = self.contact_object(f"{name}.target")
+                if obj is None:
+                    return
+                target_shape, what = self.object_shapes[obj], f"object `{obj}`"
+            else:
+                d = math.dist(base, target)
+                if d > reach + 1e-9:
+                    self.error(
+                        "E407",
+                        f"{label} cannot reach its target: it is {d:.3g} from the base, the links reach {reach:.3g}",
+                        span,
+                        "move the target closer, move the base, or lengthen the links",
+                    )
+                elif d < inner - 1e-9:
+                    self.error(
+                        "E407",
+                        f"{label} cannot fold to its target: it is {d:.3g} from the base, the chain reaches no closer than {inner:.3g}",
+                        span,
+                        "move the target away from the base or shorten the longest link",
+                    )
+                return
+        else:
+            obj = info.values.get("object")
+            if obj not in self.object_shapes:
+                return
+            target_shape, what, span = (
+                self.object_shapes[obj],
+                f"object `{obj}`",
+                info.param_spans.get("object", info.decl.name.span),
+            )
+        d = shapes.distance_to_point(target_shape, base)
+        if d > reach + 1e-9:
+            self.error(
+                "E407",
+                f"{label} cannot reach {what}: it is {d:.3g} from the base, the links reach {reach:.3g}",
+                span,
+                "move the base closer to the object or lengthen the links",
+            )
+
+    def contact_object(self, node: str) -> str | None:
+        root = self.uf.find(node)
+        for aname, info in self.agents.items():
+            if info.modality in ("fingers", "gripper") and self.uf.find(f"{aname}.contact") == root:
+                return (
+                    info.values.get("object")
+                    if info.values.get("object") in self.object_shapes
+                    else None
+                )
+        return None
+
+    # instructions --------------------------------------------------------------------------------
+    def check_instruction(self, ins: ast.Instruction, info: _AgentInfo, label: str) -> None:
+        if info.modality not in catalog.STYLED:
+            self.error(
+                "E603",
+                f"{label} takes no spatial instructions",
+                ins.span,
+                "spatial instructions (pass, circle) apply to uav, arm and gripper agents",
+            )
+            return
+        seq = []
+        for st in ins.styles:
+            style = self.check_style(st, label)
+            if style is None:
+                return
+            seq.append((style, st.span))
+        info.instructions.append(seq)
+        self.check_style_conflicts(info, label)
+
+    def check_style(self, st: ast.Style, label: str) -> ir.Style | None:
+        name = st.obstacle.text
+        d = self.decls.get(name)
+        if d is None or d.kind != "obstacle":
+            msg = (
+                f"unknown obstacle `{name}`"
+                if d is None
+                else f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}, not an obstacle"
+            )
+            self.error(
+                "E601",
+                f"{label}: {msg}",
+                st.obstacle.span,
+                _did_you_mean(name, self.names_of("obstacle"), "obstacles"),
+            )
+            return None
+        times = 1
+        if st.times is not None:
+            t = self.number(st.times, "`times`")
+            if t is None:
+                return None
+            if t != int(t) or t < 1:
+                self.error(
+                    "E303",
+                    f"`times` must be a positive integer, got {t:g}",
+                    st.times.span,
+                    "write e.g. `times 2`",
+                )
+                return None
+            times = int(t)
+        if isinstance(st, ast.PassStyle):
+            side = st.side.text
+            allowed = catalog.SIDES_2D if self.dim == 2 else catalog.SIDES_3D
+            if side not in allowed:
+                self.error(
+                    "E603",
+                    f"`{side}` needs a 3D workspace",
+                    st.side.span,
+                    "in 2D pass an obstacle on its left, right, above or below",
+                )
+                return None
+            return ir.Style(kind="pass", obstacle=name, side=ir.Side(side), times=times)
+        direction = st.direction.text if st.direction is not None else None
+        return ir.Style(kind="circle", obstacle=name, times=times, direction=direction)
+
+    def check_style_conflicts(self, info: _AgentInfo, label: str) -> None:
+        """Only the newest instruction is compared with the earlier ones, so each clash is reported once."""
+        *earlier, newest = info.instructions
+        seen: dict[tuple, tuple[ir.Style, Span]] = {}
+        for seq in earlier:
+            for style, span in seq:
+                seen.setdefault(_style_key(style), (style, span))
+        for style, span in newest:
+            key = _style_key(style)
+            if key in seen:
+                old, old_span = seen[key]
+                if old.times != style.times:
+                    self.error(
+                        "E602",
+                        f"{label}: `{_style_text(style)}` contradicts `{_style_text(old)}` at line {old_span.line}",
+                        span,
+                        "an instruction fixes how many times it happens; keep one count",
+                    )
+                else:
+                    self.warn(
+                        "W801",
+                        f"{label}: `{_style_text(style)}` is given twice",
+                        span,
+                        "remove the repetition",
+                    )
+            if style.kind == "circle" and style.direction is not None:
+                other = ("circle", style.obstacle, None, "ccw" if style.direction == "cw" else "cw")
+                if other in seen:
+                    self.error(
+                        "E602",
+                        f"{label}: circling `{style.obstacle}` both clockwise and counter-clockwise",
+                        span,
+                        "keep one direction, or drop it to let the planner choose",
+                    )
+        self.check_order(info, label)
+
+    def check_order(self, info: _AgentInfo, label: str) -> None:
+        edges: dict[tuple, set[tuple]] = defaultdict(set)
+        last_span = None
+        for seq in info.instructions:
+            keys = [_style_key(s) for s, _ in seq]
+            for a, b in itertools.pairwise(keys):
+                edges[a].add(b)
+            if seq:
+                last_span = seq[-1][1]
+        # A cycle in "happens before" cannot be met.
+        color: dict[tuple, int] = {}
+
+        def visit(u) -> bool:
+            color[u] = 1
+            for v in edges[u]:
+                if color.get(v) == 1 or (color.get(v) is None and visit(v)):
+                    return True
+            color[u] = 2
+            return False
+
+        if any(color.get(u) is None and visit(u) for u in list(edges)):
+            newest = info.instructions[-1]
+            self.error(
+                "E604",
+                f"{label}: the order of instructions is contradictory (`then` makes a cycle)",
+                newest[0][1].cover(newest[-1][1]) if newest else last_span,
+                "each instruction can come before the others only one way round; to pass twice write `times 2`",
+            )
+            info.instructions.pop()
+
+    # distances -----------------------------------------------------------------------------------
+    def operand(self, o: ast.Operand, what: str):
+        if isinstance(o, ast.Vec):
+            p = self.vector(o, what)
+            return None if p is None else ("vec", p, list(p))
+        r = self.resolve_ref(o, what)
+        if r is None:
+            return None
+        return ("ref", r[0], ir.Ref(name=o.name.text, quantity=o.attr.text if o.attr else None))
+
+    def check_distance(self, d: ast.Distance) -> ir.DistanceBound | None:
+        a, b = self.operand(d.a, "a distance bound"), self.operand(d.b, "a distance bound")
+        bound = self.number(d.bound, "the distance bound")
+        if a is None or b is None or bound is None:
+            return None
+        if bound < 0:
+            self.error(
+                "E504",
+                f"a distance cannot be bounded by {bound:g}",
+                d.bound.span,
+                "distances are non-negative: use a positive bound",
+            )
+            return None
+        va = a[1] if a[0] == "vec" else self.fixed_value(a[1])
+        vb = b[1] if b[0] == "vec" else self.fixed_value(b[1])
+        if va is not None and vb is not None:
+            dist = math.dist(va, vb)
+            holds = dist <= bound + 1e-9 if d.cmp == "<=" else dist >= bound - 1e-9
+            if not holds:
+                self.error(
+                    "E504",
+                    f"this distance bound can never hold: both ends are fixed {dist:.4g} apart",
+                    d.span,
+                    f"change the bound (the distance is {dist:.4g}) or free one end",
+                )
+        return ir.DistanceBound(a=a[2], b=b[2], sense=d.cmp, bound=bound)
+
+    # objective -----------------------------------------------------------------------------------
+    def check_objective(self, found: list[ast.Objective]) -> ir.Objective | None:
+        if not found:
+            return None
+        for extra in found[1:]:
+            self.error(
+                "E305",
+                "the mission has two objectives",
+                extra.span,
+                f"combine them into one weighted sum (the first is at line {found[0].span.line}), e.g. `minimize smoothness(a) + 0.5 * length(b)`",
+            )
+        obj = found[0]
+        if obj.sense == "satisfy":
+            return ir.Objective(sense="satisfy")
+        terms = []
+        for t in obj.terms:
+            m = t.measure.text
+            if m not in catalog.MEASURES:
+                self.error(
+                    "E701",
+                    f"unknown objective measure `{m}`",
+                    t.measure.span,
+                    _did_you_mean(m, catalog.MEASURES, "measures"),
+                )
+                continue
+            modalities, natural, _ = catalog.MEASURES[m]
+            weight = 1.0 if t.weight is None else self.number(t.weight, "a weight")
+            if weight is None:
+                continue
+            weight *= t.sign
+            if weight == 0:
+                self.error("E704", f"`{m}` has weight 0", t.span, "remove the term instead")
+                continue
+            direction = (
+                obj.sense if weight > 0 else ("maximize" if obj.sense == "minimize" else "minimize")
+            )
+            if direction != natural:
+                fix = "maximize" if natural == "maximize" else "minimize"
+                self.error(
+                    "E703",
+                    f"this objective would {direction} `{m}`, a measure to {natural}",
+                    t.span,
+                    f"write `{fix} {m}(...)`, or subtract the term from an objective that goes the other way",
+                )
+            agents = []
+            for a in t.agents:
+                d = self.decls.get(a.text)
+                if d is None or d.kind != "agent":
+                    self.error(
+                        "E201",
+                        f"unknown agent `{a.text}` in the objective",
+                        a.span,
+                        _did_you_mean(a.text, self.names_of("agent"), "agents"),
+                    )
+                    continue
+                modality = d.node.modality.text
+                if modality not in modalities:
+                    self.error(
+                        "E702",
+                        f"`{m}` does not apply to {modality} `{a.text}`",
+                        a.span,
+                        f"`{m}` measures {' and '.join(sorted(modalities))} agents; "
+                        f"for a {modality} use one of: {', '.join(k for k, v in catalog.MEASURES.items() if modality in v[0]) or 'satisfy'}",
+                    )
+                    continue
+                agents.append(a.text)
+            if agents:
+                terms.append(ir.Term(weight=weight, measure=ir.Measure(m), agents=agents))
+        return ir.Objective(sense=obj.sense, terms=terms)
+
+    # settings ------------------------------------------------------------------------------------
+    def check_settings(self, blocks: list[ast.SettingsBlock]) -> dict:
+        out: dict = {}
+        seen: dict[str, ast.SettingsBlock] = {}
+        for blk in blocks:
+            if blk.kind in seen:
+                self.error(
+                    "E305",
+                    f"`{blk.kind}` is given twice (first at line {seen[blk.kind].span.line})",
+                    blk.span,
+                    "merge the two blocks into one",
+                )
+                continue
+            seen[blk.kind] = blk
+            specs = {s.key: s for s in catalog.SETTINGS_PARAMS[blk.kind]}
+            values: dict = {}
+            spans: dict = {}
+            for p in blk.params:
+                spec = specs.get(p.key.text)
+                if spec is None:
+                    self.error(
+                        "E203",
+                        f"`{blk.kind}` takes no setting `{p.key.text}`",
+                        p.key.span,
+                        _did_you_mean(p.key.text, specs, f"{blk.kind} takes"),
+                    )
+                    continue
+                if p.key.text in spans:
+                    self.error(
+                        "E204",
+                        f"`{p.key.text}` is set twice (first at line {spans[p.key.text].line})",
+                        p.span,
+                        "keep one",
+                    )
+                    continue
+                spans[p.key.text] = p.span
+                v = self.param_value(spec, p, f"`{blk.kind}`", agent=None)
+                if v is not None:
+                    values[spec.ir_field] = v
+            model = ir.Discretization if blk.kind == "discretize" else ir.SolveSettings
+            out[blk.kind] = model(**values)
+        return out
+
+    def check_unused_points(self) -> None:
+        for name, _pos in self.points.items():
+            if name not in self.referenced:
+                d = self.decls[name]
+                self.warn(
+                    "W802",
+                    f"point `{name}` is declared but nothing uses it",
+                    d.span,
+                    f"couple something to it (e.g. `AGENT.goal = {name}`) or remove it",
+                )
+
+    # IR ------------------------------------------------------------------------------------------
+    def agent_ir(self, info: _AgentInfo):
+        values = dict(info.values)
+        if info.modality in catalog.STYLED:
+            values["instructions"] = [
+                ir.Instruction(sequence=[s for s, _ in seq]) for seq in info.instructions
+            ]
+        model = {
+            "uav": ir.UavAgent,
+            "arm": ir.ArmAgent,
+            "biped": ir.BipedAgent,
+            "fingers": ir.FingersAgent,
+            "gripper": ir.GripperAgent,
+        }[info.modality]
+        return model(name=info.decl.name.text, **values)
+
+
+_EXAMPLE = {
+    Kind.POINT: "(0.5, -1.0)",
+    Kind.INT: "12",
+    Kind.FLOAT: "0.5",
+    Kind.FLOATS: "[0.8, 0.6, 0.4]",
+    Kind.OBJECT: "cup",
+    Kind.WORD: "...",
+}
+
+
+def _style_key(s: ir.Style) -> tuple:
+    return (s.kind, s.obstacle, s.side.value if s.side else None, s.direction)
+
+
+def _style_text(s: ir.Style) -> str:
+    times = f" times {s.times}" if s.times != 1 else ""
+    if s.kind == "pass":
+        return f"pass {s.side.value} of {s.obstacle}{times}"
+    return f"circle {s.obstacle}{times}" + (f" {s.direction}" if s.direction else "")
+
+
+def check(mission: ast.Mission) -> tuple[ir.Mission | None, list[Diagnostic]]:
+    """Check a parsed mission. Returns the IR (None if there were errors) and every diagnostic."""
+    checker = Checker(mission)
+    result = checker.run()
+    diags = sorted(checker.diags, key=lambda d: (d.span.start if d.span else -1, d.code))
+    return result, diags

@@ -1,0 +1,377 @@
+"""Parse mission text into the typed AST; turn Lark's errors into located, friendly diagnostics."""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+from importlib import resources
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import (
+    UnexpectedCharacters,
+    UnexpectedEOF,
+    UnexpectedInput,
+    UnexpectedToken,
+    VisitError,
+)
+
+from m3pdsl.diagnostics import Diagnostic, MissionError, Span
+from m3pdsl.grammar import ast
+
+GRAMMAR_FILE = "m3p.lark"
+
+
+@cache
+def grammar_text() -> str:
+    """The mission grammar exactly as Lark reads it."""
+    return resources.files("m3pdsl.grammar").joinpath(GRAMMAR_FILE).read_text()
+
+
+def llguidance_grammar() -> str:
+    """The grammar for llguidance (vLLM's structured outputs): the same rules, plus the one option
+    llguidance needs to let a mission open with a comment or blank lines like Lark does."""
+    return '%llguidance {"allow_initial_skip": true}\n' + grammar_text()
+
+
+def _span(meta) -> Span:
+    if getattr(meta, "empty", True):
+        return Span(1, 1, 1, 1, 0, 0)
+    return Span(
+        meta.line, meta.column, meta.end_line, meta.end_column, meta.start_pos, meta.end_pos
+    )
+
+
+def _tok_span(tok: Token) -> Span:
+    return Span(tok.line, tok.column, tok.end_line, tok.end_column, tok.start_pos, tok.end_pos)
+
+
+def _ident(tok: Token) -> ast.Ident:
+    return ast.Ident(str(tok), _tok_span(tok))
+
+
+def _keyword(children: list) -> ast.Ident:
+    return _ident(children[0])
+
+
+@v_args(meta=True)
+class _AstBuilder(Transformer):
+    """Builds AST nodes bottom-up while the LALR parser reduces (no intermediate tree)."""
+
+    def start(self, meta, children):
+        return tuple(children)
+
+    def number(self, meta, children):
+        return ast.Num(float(children[0]), _tok_span(children[0]), str(children[0]))
+
+    def vector(self, meta, children):
+        return ast.Vec(tuple(children), _span(meta))
+
+    def list(self, meta, children):
+        return ast.ListVal(tuple(c for c in children if c is not None), _span(meta))
+
+    def ref(self, meta, children):
+        name, attr = children
+        return ast.Ref(_ident(name), _ident(attr) if attr is not None else None, _span(meta))
+
+    def interval(self, meta, children):
+        return ast.Interval(children[0], children[1], _span(meta))
+
+    def workspace(self, meta, children):
+        return ast.Workspace(tuple(children), _span(meta))
+
+    def box(self, meta, children):
+        return ast.Box(children[0], children[1], _span(meta))
+
+    def polygon(self, meta, children):
+        return ast.Polygon(tuple(children), _span(meta))
+
+    def obstacle(self, meta, children):
+        return ast.ObstacleDecl(_ident(children[0]), children[1], _span(meta))
+
+    def object(self, meta, children):
+        return ast.ObjectDecl(_ident(children[0]), children[1], _span(meta))
+
+    def modality(self, meta, children):
+        return _keyword(children)
+
+    side = direction = cmp = sense = sign = of = modality
+
+    def times(self, meta, children):
+        return children[0]
+
+    def param(self, meta, children):
+        return ast.Param(_ident(children[0]), children[1], _span(meta))
+
+    def pass_style(self, meta, children):
+        side, of, name, times = children
+        return ast.PassStyle(side, _ident(name), times, of is not None, _span(meta))
+
+    def circle_style(self, meta, children):
+        name, times, direction = children
+        return ast.CircleStyle(_ident(name), times, direction, _span(meta))
+
+    def instruction(self, meta, children):
+        return ast.Instruction(tuple(children), _span(meta))
+
+    def agent(self, meta, children):
+        name, modality, *items = children
+        return ast.AgentDecl(_ident(name), modality, tuple(items), _span(meta))
+
+    def fixed_point(self, meta, children):
+        return ast.PointDecl(_ident(children[0]), children[1], _span(meta))
+
+    def free_point(self, meta, children):
+        return ast.PointDecl(_ident(children[0]), None, _span(meta))
+
+    def coupling(self, meta, children):
+        return ast.Coupling(children[0], children[1], _span(meta))
+
+    def distance(self, meta, children):
+        a, b, cmp, bound = children
+        return ast.Distance(a, b, cmp.text, bound, _span(meta))
+
+    def term(self, meta, children):
+        weight, measure, *agents = children
+        return ast.Term(1, weight, _ident(measure), tuple(_ident(a) for a in agents), _span(meta))
+
+    def objective(self, meta, children):
+        sense, first, *rest = children
+        terms = [first]
+        for sign, term in zip(rest[::2], rest[1::2], strict=True):
+            terms.append(
+                ast.Term(
+                    -1 if sign.text == "-" else 1,
+                    term.weight,
+                    term.measure,
+                    term.agents,
+                    term.span,
+                )
+            )
+        return ast.Objective(sense.text, tuple(terms), _span(meta))
+
+    def satisfy(self, meta, children):
+        return ast.Objective("satisfy", (), _span(meta))
+
+    def discretize(self, meta, children):
+        return ast.SettingsBlock("discretize", tuple(children), _span(meta))
+
+    def solve(self, meta, children):
+        return ast.SettingsBlock("solve", tuple(children), _span(meta))
+
+
+_BUILDER = _AstBuilder()
+
+
+@cache
+def _lark() -> Lark:
+    return Lark(
+        grammar_text(),
+        parser="lalr",
+        lexer="contextual",
+        propagate_positions=True,
+        maybe_placeholders=True,
+    )
+
+
+_COMMENT = re.compile(r"#[^\n]*")
+
+
+def _comments(source: str) -> tuple[ast.Comment, ...]:
+    """`#` occurs nowhere but in comments, so a scan finds them all with their positions."""
+    out = []
+    for m in _COMMENT.finditer(source):
+        line = source.count("\n", 0, m.start()) + 1
+        col = m.start() - (source.rfind("\n", 0, m.start()) + 1) + 1
+        out.append(ast.Comment(m.group(0), line, col))
+    return tuple(out)
+
+
+def parse(source: str, filename: str = "<mission>") -> ast.Mission:
+    """Parse mission text. Raises MissionError with one located syntax diagnostic on bad input."""
+    try:
+        tree = _lark().parse(source)
+    except UnexpectedInput as err:
+        raise MissionError([syntax_diagnostic(err, source)], source, filename) from None
+    try:
+        statements = _BUILDER.transform(tree)
+    except VisitError as err:
+        raise err.orig_exc from None
+    return ast.Mission(tuple(statements), _comments(source))
+
+
+# ---------------------------------------------------------------------------------------------
+# Syntax errors: parser states matched against labelled examples (Lark's match_examples), with a
+# readable list of what was expected as the fallback.
+
+_FRIENDLY = {
+    "NAME": "a name",
+    "NUMBER": "a number",
+    "$END": "the end of the mission",
+}
+
+# (message, hint, examples that fail in the same parser state)
+_EXAMPLES: list[tuple[str, str, list[str]]] = [
+    (
+        "a box needs `..` between its two corners",
+        "write `box (x0, y0) .. (x1, y1)`: lower corner, `..`, upper corner",
+        ["obstacle a = box (0, 0) (1, 1)", "obstacle a = box (0, 0), (1, 1)"],
+    ),
+    (
+        "unknown shape",
+        "a shape is `box (x0, y0) .. (x1, y1)` or `polygon [(x, y), (x, y), (x, y)]`",
+        ["obstacle a = circle", "obstacle a = (0, 0)", "object a = rect (0,0)"],
+    ),
+    (
+        "a declaration needs `=` before its shape",
+        "write `obstacle NAME = box (x0, y0) .. (x1, y1)`",
+        ["obstacle a box (0, 0) .. (1, 1)", "object a polygon [(0,0)]"],
+    ),
+    (
+        "coordinates must be separated by commas",
+        "write a point as `(x, y)` (or `(x, y, z)` in 3D)",
+        ["workspace [0, 1] x [0, 1] point p = (0 0)", "obstacle a = box (0 0"],
+    ),
+    (
+        "unknown modality",
+        "an agent is one of `uav`, `arm`, `biped`, `fingers`, `gripper`: `agent NAME : uav { ... }`",
+        ["agent a : drone { }", "agent a : robot"],
+    ),
+    (
+        "an agent needs `: MODALITY` after its name",
+        "write `agent NAME : uav { ... }`",
+        ["agent a uav { }", "agent a { }"],
+    ),
+    (
+        "an agent's parameters go inside `{ ... }`",
+        "write `agent NAME : uav { start (x, y) goal (x, y) }`",
+        ["agent a : uav start (0, 0)"],
+    ),
+    (
+        "the agent block is not closed",
+        "add `}` after the agent's last parameter",
+        ["agent a : uav { start (0, 0)", "agent a : uav {"],
+    ),
+    (
+        "a workspace is a product of intervals",
+        "write `workspace [-3, 3] x [-3, 3]` (add `x [z0, z1]` for 3D)",
+        ["workspace (0, 0)", "workspace [0, 1]", "workspace [0, 1] x", "workspace [0, 1] [0, 1]"],
+    ),
+    (
+        "`pass` needs a side and an obstacle",
+        "write `pass left of NAME` (sides: left, right, above, below, front, back)",
+        [
+            "agent a : uav { pass lower }",
+            "agent a : uav { pass of lower }",
+            "agent a : uav { pass }",
+        ],
+    ),
+    (
+        "`times` needs a count",
+        "write `times 2`",
+        ["agent a : uav { pass left of b times }", "agent a : uav { circle b times ccw }"],
+    ),
+    (
+        "a point is fixed `= (x, y)` or `free`",
+        "write `point NAME = (x, y)` or `point NAME free`",
+        ["point p (0, 0)", "point p", "point p = q"],
+    ),
+    (
+        "an objective term names its agents in parentheses",
+        "write e.g. `minimize smoothness(drone)` or `minimize 2 * length(a, b)`",
+        ["minimize smoothness", "minimize smoothness drone", "maximize 2 robustness(h)"],
+    ),
+    (
+        "a coupling needs `=` between two quantities",
+        "write e.g. `drone.goal = handoff` or `arm.base = drone.goal`",
+        ["drone.goal handoff", "drone.goal"],
+    ),
+    (
+        "a distance bound compares with `<=` or `>=`",
+        "write `distance(a.goal, b.goal) <= 1.5`",
+        ["distance(a.goal, b.goal) = 1", "distance(a.goal, b.goal) 1", "distance(a.goal) <= 1"],
+    ),
+]
+
+
+def _expected_text(expected: set[str]) -> str:
+    parser = _lark()
+    names = []
+    for t in sorted(expected):
+        if t in _FRIENDLY:
+            names.append(_FRIENDLY[t])
+            continue
+        try:
+            term = parser.get_terminal(t)
+            names.append(f"`{term.pattern.value}`" if term.pattern.type == "str" else t.lower())
+        except KeyError:
+            names.append(t.lower())
+    if len(names) > 8:
+        names = [*names[:8], "..."]
+    return ", ".join(names)
+
+
+def _token_text(tok: Token) -> str:
+    if tok.type == "$END":
+        return "the end of the mission"
+    return f"`{tok}`"
+
+
+_LEAD = "workspace [0, 1] x [0, 1]\n"
+
+
+@cache
+def _example_map() -> dict[int, list[str]]:
+    """Each example both as a first statement and after another one: Lark compares parser states
+    by stack depth too, and the first statement sits one level lower than the rest."""
+    return {i: [*ex, *(_LEAD + e for e in ex)] for i, (_, _, ex) in enumerate(_EXAMPLES)}
+
+
+def syntax_diagnostic(err: UnexpectedInput, source: str) -> Diagnostic:
+    """One diagnostic for a Lark error: where it stopped, what it found, what would fit there."""
+    label = None
+    try:
+        label = err.match_examples(_lark().parse, _example_map(), use_accepts=True)
+    except UnexpectedInput:
+        label = None
+    expected = (
+        getattr(err, "accepts", None)
+        or getattr(err, "expected", None)
+        or getattr(err, "allowed", None)
+        or set()
+    )
+    fallback_hint = f"expected {_expected_text(set(expected))}" if expected else None
+
+    if isinstance(err, UnexpectedCharacters):
+        line, col, pos = err.line, err.column, err.pos_in_stream
+        bad = source[pos] if pos is not None and pos < len(source) else "?"
+        code, message = "E101", f"unexpected character `{bad}`"
+        span = Span(line, col, line, col + 1, pos or 0, (pos or 0) + 1)
+        if label is None:
+            hint = "this character is not part of the mission language (comments start with `#`)"
+            return Diagnostic(code, message, span, hint)
+    elif isinstance(err, UnexpectedToken):
+        tok = err.token
+        if tok.type == "$END":
+            code, message = "E103", "the mission ends too early"
+            span = _end_span(source)
+        else:
+            code, message = "E102", f"unexpected {_token_text(tok)}"
+            span = _tok_span(tok)
+    elif isinstance(err, UnexpectedEOF):
+        code, message, span = "E103", "the mission ends too early", _end_span(source)
+    else:
+        code, message, span = "E102", "syntax error", _end_span(source)
+
+    if label is not None:
+        title, hint, _ = _EXAMPLES[label]
+        return Diagnostic(
+            code, f"{message}: {title}", span, f"{hint}; {fallback_hint}" if fallback_hint else hint
+        )
+    return Diagnostic(code, message, span, fallback_hint)
+
+
+def _end_span(source: str) -> Span:
+    stripped = source.rstrip()
+    line = stripped.count("\n") + 1
+    col = len(stripped) - (stripped.rfind("\n") + 1) + 1
+    return Span(line, col, line, col + 1, len(stripped), len(stripped) + 1)
