@@ -53,7 +53,8 @@ class _AgentInfo:
     decl: ast.AgentDecl
     modality: str
     values: dict = field(default_factory=dict)  # ir field -> typed value
-    param_spans: dict = field(default_factory=dict)  # key -> span
+    param_spans: dict = field(default_factory=dict)  # key -> span of `key value`
+    value_spans: dict = field(default_factory=dict)  # key -> span of the value
     instructions: list = field(default_factory=list)
 
 
@@ -446,6 +447,7 @@ class Checker:
                 )
                 continue
             info.param_spans[key] = item.span
+            info.value_spans[key] = item.value.span
             value = self.param_value(spec, item, label, agent=a.name.text if owns else None)
             if value is not None:
                 info.values[spec.ir_field] = value
@@ -476,7 +478,7 @@ class Checker:
                 self.error(
                     "E303",
                     f"{label}: without friction a planar grasp needs at least 4 contacts, got {count}",
-                    info.param_spans["count"],
+                    info.value_spans["count"],
                     "set `count 4` or give a positive `friction`",
                 )
         if owns:
@@ -790,7 +792,7 @@ class Checker:
         label = f"{info.modality} `{name}`"
         if info.modality == "arm":
             target = self.fixed_value(f"{name}.target")
-            span = info.param_spans.get("target", info.decl.name.span)
+            span = info.value_spans.get("target", info.decl.name.span)
             if target is None:
                 obj = self.contact_object(f"{name}.target")
                 if obj is None:
@@ -820,7 +822,7 @@ class Checker:
             target_shape, what, span = (
                 self.object_shapes[obj],
                 f"object `{obj}`",
-                info.param_spans.get("object", info.decl.name.span),
+                info.value_spans.get("object", info.decl.name.span),
             )
         d = shapes.distance_to_point(target_shape, base)
         if d > reach + 1e-9:
