@@ -56,6 +56,7 @@ class _AgentInfo:
     param_spans: dict = field(default_factory=dict)  # key -> span of `key value`
     value_spans: dict = field(default_factory=dict)  # key -> span of the value
     instructions: list = field(default_factory=list)
+    unchecked: bool = False  # reported as a whole (a planar agent in 3D); skip follow-on checks
 
 
 class _UnionFind:
@@ -94,6 +95,9 @@ class Checker:
             str, tuple[tuple[float, ...], Span, str]
         ] = {}  # root -> (value, span, who)
         self.referenced: set[str] = set()
+        self.node_kind: dict[str, tuple[str, str]] = {}  # agent quantity -> (modality, quantity)
+        self.attempted: set[str] = set()  # quantities a coupling tried to set, valid or not
+        self.coupling_spans: dict[str, Span] = {}
 
     # -- reporting ---------------------------------------------------------------------------
     def error(self, code: str, message: str, span: Span | None, hint: str | None = None) -> None:
@@ -131,7 +135,9 @@ class Checker:
     def in_free_space(self, p: tuple[float, ...], what: str, span: Span) -> None:
         """A fixed point must lie in the workspace and outside every obstacle."""
         lo, hi = self.ws_lower, self.ws_upper
-        if any(x < a - TOL or x > b + TOL for x, a, b in zip(p, lo, hi, strict=True)):
+        if len(lo) == len(p) and any(
+            x < a - TOL or x > b + TOL for x, a, b in zip(p, lo, hi, strict=True)
+        ):
             self.error(
                 "E405",
                 f"{what} {_fmt(p)} is outside the workspace {_fmt(lo)} .. {_fmt(hi)}",
@@ -141,11 +147,12 @@ class Checker:
             return
         for name, shape in self.obstacle_shapes.items():
             if shape.dim == len(p) and shape.contains(p, tol=TOL):
+                where = "inside" if shape.contains_strictly(p, margin=TOL) else "on the boundary of"
                 self.error(
                     "E406",
-                    f"{what} {_fmt(p)} is inside obstacle `{name}`",
+                    f"{what} {_fmt(p)} is {where} obstacle `{name}`",
                     span,
-                    f"move the point out of `{name}` (its bounds are "
+                    f"move the point clear of `{name}` (its bounds are "
                     f"{_fmt(shape.bounds()[0])} .. {_fmt(shape.bounds()[1])})",
                 )
                 return
@@ -171,10 +178,20 @@ class Checker:
         objective = self.check_objective(by_kind[ast.Objective])
         settings = self.check_settings(by_kind[ast.SettingsBlock])
         if not by_kind[ast.AgentDecl]:
+            last = stmts[-1].span if stmts else None
             self.error(
                 "E305",
                 "the mission has no agent",
-                Span(1, 1, 1, 2, 0, 1),
+                Span(
+                    last.end_line,
+                    last.end_column,
+                    last.end_line,
+                    last.end_column + 1,
+                    last.end,
+                    last.end + 1,
+                )
+                if last
+                else None,
                 "declare one, e.g. `agent drone : uav { start (0, 0) goal (1, 1) }`",
             )
         self.check_unused_points()
@@ -195,12 +212,13 @@ class Checker:
 
     # workspace ---------------------------------------------------------------------------------
     def check_workspace(self, found: list[ast.Workspace]) -> ir.Workspace | None:
-        self.ws_lower, self.ws_upper = (-math.inf,) * 3, (math.inf,) * 3
+        self.ws_lower, self.ws_upper = (), ()
         if not found:
+            first = self.mission.statements[0].span if self.mission.statements else None
             self.error(
                 "E305",
                 "the mission has no workspace",
-                Span(1, 1, 1, 2, 0, 1),
+                first,
                 "add one first, e.g. `workspace [-3, 3] x [-3, 3]`",
             )
             return None
@@ -424,6 +442,17 @@ class Checker:
         specs = {s.key: s for s in catalog.MODALITY_PARAMS[modality]}
         label = f"{modality} `{a.name.text}`"
         owns = self._owns(a)
+        if modality in catalog.PLANAR and self.dim != 2:
+            self.error(
+                "E302",
+                f"{label} is planar, but the workspace is {self.dim}D",
+                a.modality.span,
+                "only uav agents fly in a 3D workspace; use `workspace [x0, x1] x [y0, y1]`",
+            )
+            info.unchecked = True
+            if owns:
+                self.agents[a.name.text] = info
+            return
         for item in a.items:
             if isinstance(item, ast.Instruction):
                 self.check_instruction(item, info, label)
@@ -465,13 +494,6 @@ class Checker:
                     a.name.span,
                     f"add `{spec.key} {example}` inside the braces",
                 )
-        if modality in catalog.PLANAR and self.dim != 2:
-            self.error(
-                "E302",
-                f"{label} is planar, but the workspace is {self.dim}D",
-                a.modality.span,
-                "only uav agents fly in a 3D workspace; use `workspace [x0, x1] x [y0, y1]`",
-            )
         if modality == "fingers":
             count, mu = info.values.get("count"), info.values.get("friction")
             if count is not None and mu == 0 and count < 4:
@@ -599,7 +621,7 @@ class Checker:
             if d.kind != "object":
                 self.error(
                     "E207",
-                    f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}, not an object",
+                    f"`{name}` is {_article(d.kind)} {d.kind}, not an object",
                     v.span,
                     f"declare what is grasped with `object {name} = polygon [...]`"
                     + (
@@ -669,6 +691,7 @@ class Checker:
             self.referenced.add(name)
             return f"{name}.{r.attr.text}", modality, r.attr.text
         if d.kind == "point":
+            self.referenced.add(name)
             if r.attr is not None:
                 self.error(
                     "E206", f"point `{name}` has no quantities", r.span, f"write just `{name}`"
@@ -678,7 +701,7 @@ class Checker:
             return name, None, None
         self.error(
             "E207",
-            f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}; {what} needs a point",
+            f"`{name}` is {_article(d.kind)} {d.kind}; {what} needs a point",
             r.span,
             "name a shared point (`point NAME free`) or an agent quantity like `drone.goal`",
         )
@@ -696,22 +719,49 @@ class Checker:
                 "couple it to another quantity or point",
             )
             return
-        pairs = [((lhs_kind, lhs_q), (rkind, rq)), ((rkind, rq), (lhs_kind, lhs_q))]
-        for (_ak, aq), (bk, bq) in pairs:
-            if aq == "contact" and bk is not None and (bk, bq) not in catalog.CONTACT_PARTNERS:
-                self.error(
-                    "E501",
-                    f"{what}: a grasp contact cannot be coupled to {bk}'s `{bq}`",
-                    span,
-                    "a contact is held by an arm's tip: couple it to `ARM.target` (or to a shared point)",
-                )
-                return
+        if lhs_kind is not None:
+            self.node_kind[lhs] = (lhs_kind, lhs_q)
+        if rkind is not None:
+            self.node_kind[node] = (rkind, rq)
         if (lhs_kind or rkind) and self.dim != 2 and ({lhs_kind, rkind} & catalog.PLANAR):
             return  # the planar-agent error already explains the dimension mismatch
+        clash = self.contact_clash(lhs, node)
+        if clash is not None:
+            self.error(
+                "E501",
+                f"{what}: a grasp contact cannot be coupled to {clash}",
+                span,
+                "a contact is held by an arm's tip: couple it to `ARM.target` (or to a shared point only the arm uses)",
+            )
+            return
         self.join(lhs, node, span, what)
+
+    def contact_clash(self, a: str, b: str) -> str | None:
+        """What a contact would end up coupled to, if joining a and b couples it to anything but
+        one arm's target (the check looks at the whole merged group, shared points included)."""
+        roots = {self.uf.find(a), self.uf.find(b)}
+        group = [n for n in set(self.uf.parent) | {a, b} if self.uf.find(n) in roots]
+        kinds = [(n, self.node_kind[n]) for n in group if n in self.node_kind]
+        contacts = [n for n, (_, q) in kinds if q == "contact"]
+        if not contacts:
+            return None
+        if len(contacts) > 1:
+            return f"another contact (`{contacts[1]}`)"
+        for n, (kind, q) in kinds:
+            if q != "contact" and (kind, q) not in catalog.CONTACT_PARTNERS:
+                return f"{kind} `{n}`"
+        return None
 
     def check_coupling(self, c: ast.Coupling) -> ir.Coupling | None:
         left = self.resolve_ref(c.lhs, "a coupling")
+        if isinstance(c.rhs, ast.Ref):
+            d = self.decls.get(c.rhs.name.text)
+            if d is not None and d.kind == "agent" and c.rhs.attr is not None:
+                self.attempted.add(c.rhs.text)
+                self.coupling_spans.setdefault(c.rhs.text, c.span)
+        if left is not None:
+            self.attempted.add(left[0])
+            self.coupling_spans.setdefault(left[0], c.span)
         if left is None:
             if isinstance(c.rhs, ast.Ref):
                 self.resolve_ref(c.rhs, "a coupling")
@@ -720,6 +770,15 @@ class Checker:
         if isinstance(c.rhs, ast.Vec):
             p = self.vector(c.rhs, f"`{c.lhs.text}`")
             if p is None:
+                return None
+            if kind is None and self.points.get(node) is not None:
+                d = self.decls[node]
+                self.error(
+                    "E502",
+                    f"point `{node}` is already fixed at {_fmt(self.points[node])} (line {d.span.line})",
+                    c.rhs.span,
+                    f"a fixed point does not move: declare it `point {node} free` to let couplings place it, or drop this line",
+                )
                 return None
             self.in_free_space(p, f"`{c.lhs.text}`", c.rhs.span)
             self.fix(node, p, c.rhs.span, f"`{c.lhs.text}`")
@@ -742,9 +801,11 @@ class Checker:
 
     def check_determined(self) -> None:
         for name, info in self.agents.items():
+            if info.unchecked:
+                continue
             for q in catalog.REQUIRED_POINTS[info.modality]:
                 node = f"{name}.{q}"
-                if q in info.param_spans or self.coupled(node):
+                if q in info.param_spans or node in self.attempted or self.coupled(node):
                     continue
                 self.error(
                     "E503",
@@ -792,7 +853,9 @@ class Checker:
         label = f"{info.modality} `{name}`"
         if info.modality == "arm":
             target = self.fixed_value(f"{name}.target")
-            span = info.value_spans.get("target", info.decl.name.span)
+            span = info.value_spans.get("target") or self.coupling_spans.get(
+                f"{name}.target", info.decl.name.span
+            )
             if target is None:
                 obj = self.contact_object(f"{name}.target")
                 if obj is None:
@@ -870,7 +933,7 @@ class Checker:
             msg = (
                 f"unknown obstacle `{name}`"
                 if d is None
-                else f"`{name}` is {'an' if d.kind[0] in 'aeiou' else 'a'} {d.kind}, not an obstacle"
+                else f"`{name}` is {_article(d.kind)} {d.kind}, not an obstacle"
             )
             self.error(
                 "E601",
@@ -915,6 +978,7 @@ class Checker:
         for seq in earlier:
             for style, span in seq:
                 seen.setdefault(_style_key(style), (style, span))
+        in_chain: set[tuple] = set()
         for style, span in newest:
             key = _style_key(style)
             if key in seen:
@@ -935,13 +999,14 @@ class Checker:
                     )
             if style.kind == "circle" and style.direction is not None:
                 other = ("circle", style.obstacle, None, "ccw" if style.direction == "cw" else "cw")
-                if other in seen:
+                if other in seen or other in in_chain:
                     self.error(
                         "E602",
                         f"{label}: circling `{style.obstacle}` both clockwise and counter-clockwise",
                         span,
                         "keep one direction, or drop it to let the planner choose",
                     )
+            in_chain.add(key)
         self.check_order(info, label)
 
     def check_order(self, info: _AgentInfo, label: str) -> None:
@@ -999,13 +1064,19 @@ class Checker:
             return None
         va = a[1] if a[0] == "vec" else self.fixed_value(a[1])
         vb = b[1] if b[0] == "vec" else self.fixed_value(b[1])
-        if va is not None and vb is not None:
-            dist = math.dist(va, vb)
+        same = a[0] == b[0] == "ref" and self.uf.find(a[1]) == self.uf.find(b[1])
+        if same or (va is not None and vb is not None):
+            dist = 0.0 if same else math.dist(va, vb)
             holds = dist <= bound + 1e-9 if d.cmp == "<=" else dist >= bound - 1e-9
             if not holds:
                 self.error(
                     "E504",
-                    f"this distance bound can never hold: both ends are fixed {dist:.4g} apart",
+                    "this distance bound can never hold: "
+                    + (
+                        "its ends are coupled to one point"
+                        if same
+                        else f"both ends are fixed {dist:.4g} apart"
+                    ),
                     d.span,
                     f"change the bound (the distance is {dist:.4g}) or free one end",
                 )
@@ -1026,6 +1097,7 @@ class Checker:
         if obj.sense == "satisfy":
             return ir.Objective(sense="satisfy")
         terms = []
+        seen_terms: set[tuple[str, str]] = set()
         for t in obj.terms:
             m = t.measure.text
             if m not in catalog.MEASURES:
@@ -1058,7 +1130,7 @@ class Checker:
             agents = []
             for a in t.agents:
                 d = self.decls.get(a.text)
-                if d is None or d.kind != "agent":
+                if d is None:
                     self.error(
                         "E201",
                         f"unknown agent `{a.text}` in the objective",
@@ -1066,16 +1138,40 @@ class Checker:
                         _did_you_mean(a.text, self.names_of("agent"), "agents"),
                     )
                     continue
+                if d.kind != "agent":
+                    self.error(
+                        "E207",
+                        f"`{a.text}` is {_article(d.kind)} {d.kind}, not an agent",
+                        a.span,
+                        _did_you_mean(
+                            a.text, self.names_of("agent"), "an objective measures agents"
+                        ),
+                    )
+                    continue
                 modality = d.node.modality.text
                 if modality not in modalities:
+                    fits = [k for k, v in catalog.MEASURES.items() if modality in v[0]]
                     self.error(
                         "E702",
                         f"`{m}` does not apply to {modality} `{a.text}`",
                         a.span,
                         f"`{m}` measures {' and '.join(sorted(modalities))} agents; "
-                        f"for a {modality} use one of: {', '.join(k for k, v in catalog.MEASURES.items() if modality in v[0]) or 'satisfy'}",
+                        + (
+                            f"for {_article(modality)} {modality} use {', '.join(f'`{k}`' for k in fits)}"
+                            if fits
+                            else f"{_article(modality)} {modality} has no measure of its own: leave it out of the objective"
+                        ),
                     )
                     continue
+                key = (m, a.text)
+                if key in seen_terms:
+                    self.warn(
+                        "W803",
+                        f"`{m}({a.text})` appears twice in the objective",
+                        a.span,
+                        "write it once with the summed weight",
+                    )
+                seen_terms.add(key)
                 agents.append(a.text)
             if agents:
                 terms.append(ir.Term(weight=weight, measure=ir.Measure(m), agents=agents))
@@ -1162,6 +1258,10 @@ _EXAMPLE = {
 }
 
 
+def _article(word: str) -> str:
+    return "an" if word[:1] in "aeiou" else "a"
+
+
 def _style_key(s: ir.Style) -> tuple:
     return (s.kind, s.obstacle, s.side.value if s.side else None, s.direction)
 
@@ -1169,7 +1269,8 @@ def _style_key(s: ir.Style) -> tuple:
 def _style_text(s: ir.Style) -> str:
     times = f" times {s.times}" if s.times != 1 else ""
     if s.kind == "pass":
-        return f"pass {s.side.value} of {s.obstacle}{times}"
+        of = " of" if s.side.value in ("left", "right", "front", "back") else ""
+        return f"pass {s.side.value}{of} {s.obstacle}{times}"
     return f"circle {s.obstacle}{times}" + (f" {s.direction}" if s.direction else "")
 
 

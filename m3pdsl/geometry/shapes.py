@@ -73,7 +73,8 @@ def polygon_problem(vertices) -> str | None:
     turn = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
     tol = 1e-12 * scale * scale
     if np.any(turn > tol) and np.any(turn < -tol):
-        sign = np.sign(np.sum(np.sign(turn))) or 1.0
+        area = signed_area(v)
+        sign = np.sign(area) if abs(area) > tol else (np.sign(np.sum(np.sign(turn))) or 1.0)
         bad = int(np.nonzero(turn * sign < -tol)[0][0])
         return f"the polygon is not convex: it turns the other way at vertex {(bad + 1) % n + 1}"
     area = signed_area(v)

@@ -9,7 +9,6 @@ from importlib import resources
 from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import (
     UnexpectedCharacters,
-    UnexpectedEOF,
     UnexpectedInput,
     UnexpectedToken,
     VisitError,
@@ -249,12 +248,24 @@ _EXAMPLES: list[tuple[str, str, list[str]]] = [
     (
         "the agent block is not closed",
         "add `}` after the agent's last parameter",
-        ["agent a : uav { start (0, 0)", "agent a : uav {"],
+        [
+            "agent a : uav {",
+            "agent a : uav { start (0, 0)",
+            "agent a : uav { segments 3",
+            "agent a : arm { links [1]",
+            "agent a : uav { goal p",
+            "agent a : uav { goal d.goal",
+            "agent a : uav { pass left of b",
+            "agent a : uav { pass left of b times 2",
+            "agent a : uav { circle b ccw",
+            "agent a : uav { start (0, 0) obstacle b = box (0, 0) .. (1, 1)",
+            "agent a : uav { start (0, 0) agent b : uav { }",
+        ],
     ),
     (
         "a workspace is a product of intervals",
         "write `workspace [-3, 3] x [-3, 3]` (add `x [z0, z1]` for 3D)",
-        ["workspace (0, 0)", "workspace [0, 1]", "workspace [0, 1] x", "workspace [0, 1] [0, 1]"],
+        ["workspace (0, 0)", "workspace [0, 1] x", "workspace [0, 1] [0, 1]", "workspace 3"],
     ),
     (
         "`pass` needs a side and an obstacle",
@@ -278,7 +289,31 @@ _EXAMPLES: list[tuple[str, str, list[str]]] = [
     (
         "an objective term names its agents in parentheses",
         "write e.g. `minimize smoothness(drone)` or `minimize 2 * length(a, b)`",
-        ["minimize smoothness", "minimize smoothness drone", "maximize 2 robustness(h)"],
+        ["minimize smoothness", "minimize smoothness drone"],
+    ),
+    (
+        "a weight needs `*`",
+        "write e.g. `minimize 0.5 * smoothness(drone)`",
+        ["maximize 2 robustness(h)", "minimize 0.5 smoothness(d) + 2 length(d)"],
+    ),
+    (
+        "a term cannot start with `-`",
+        "write a negative weight as `-1 * robustness(hand)`, or swap `minimize` and `maximize`",
+        ["minimize -robustness(h)", "maximize - smoothness(d)"],
+    ),
+    (
+        "objective terms are joined by `+` or `-`",
+        "write e.g. `minimize smoothness(a) + smoothness(b)` (or list agents: `smoothness(a, b)`)",
+        ["minimize smoothness(a), smoothness(b)"],
+    ),
+    (
+        "a parameter is written `key value`, without `:` or `=`",
+        "write e.g. `start (0, 0)` inside the agent block",
+        [
+            "agent a : uav { start: (0, 0) }",
+            "agent a : uav { start = (0, 0) }",
+            "agent a : uav { goal (1, 1) start: (0, 0) }",
+        ],
     ),
     (
         "a coupling needs `=` between two quantities",
@@ -316,52 +351,99 @@ def _token_text(tok: Token) -> str:
     return f"`{tok}`"
 
 
-_LEAD = "workspace [0, 1] x [0, 1]\n"
+def _state_id(err: UnexpectedInput) -> int | None:
+    state = getattr(err, "state", None)
+    return getattr(state, "position", state if isinstance(state, int) else None)
+
+
+def _token_type(err: UnexpectedInput) -> str:
+    tok = getattr(err, "token", None)
+    return tok.type if tok is not None else "<character>"
 
 
 @cache
-def _example_map() -> dict[int, list[str]]:
-    """Each example both as a first statement and after another one: Lark compares parser states
-    by stack depth too, and the first statement sits one level lower than the rest."""
-    return {i: [*ex, *(_LEAD + e for e in ex)] for i, (_, _, ex) in enumerate(_EXAMPLES)}
+def _example_table() -> dict[tuple[int, str], int]:
+    """LALR state (and offending token type) of each labelled example -> its label.
+
+    Matching on the state alone, not the whole stack as Lark's `match_examples` does, lets one
+    example stand for the same mistake wherever it occurs (first item of a block or tenth).
+    """
+    table: dict[tuple[int, str], int] = {}
+    for label, (_, _, examples) in enumerate(_EXAMPLES):
+        for text in examples:
+            try:
+                _lark().parse(text)
+            except UnexpectedInput as err:
+                state = _state_id(err)
+                if state is None:
+                    continue
+                table.setdefault((state, _token_type(err)), label)
+            else:
+                raise AssertionError(f"syntax example parses: {text!r}")
+    return table
+
+
+def _label(err: UnexpectedInput) -> int | None:
+    return _example_table().get((_state_id(err), _token_type(err)))
+
+
+def _accepts_before(source: str, pos: int) -> set[str]:
+    """Terminals the parser would take at `pos`, by replaying the text before it."""
+    try:
+        ip = _lark().parse_interactive(source[:pos])
+        ip.exhaust_lexer()
+        return set(ip.accepts())
+    except UnexpectedInput:
+        return set()
+
+
+_DIRECTION_WORDS = {
+    "clockwise",
+    "counterclockwise",
+    "anticlockwise",
+    "counter_clockwise",
+    "anti_clockwise",
+}
+
+
+def _recent_names(source: str, pos: int, n: int = 3) -> list[str]:
+    return re.findall(r"[A-Za-z_][A-Za-z0-9_]*", source[max(0, pos - 80) : pos])[-n:]
 
 
 def syntax_diagnostic(err: UnexpectedInput, source: str) -> Diagnostic:
     """One diagnostic for a Lark error: where it stopped, what it found, what would fit there."""
-    label = None
-    try:
-        label = err.match_examples(_lark().parse, _example_map(), use_accepts=True)
-    except UnexpectedInput:
-        label = None
-    expected = (
-        getattr(err, "accepts", None)
-        or getattr(err, "expected", None)
-        or getattr(err, "allowed", None)
-        or set()
-    )
-    fallback_hint = f"expected {_expected_text(set(expected))}" if expected else None
+    label = _label(err)
+    if isinstance(err, UnexpectedCharacters):
+        pos = err.pos_in_stream or 0
+        expected = _accepts_before(source, pos)
+    else:
+        pos = getattr(getattr(err, "token", None), "start_pos", None) or len(source)
+        expected = set(getattr(err, "accepts", None) or getattr(err, "expected", None) or ())
+    expected.discard("$END") if expected != {"$END"} else None
+    fallback_hint = f"expected {_expected_text(expected)}" if expected else None
 
     if isinstance(err, UnexpectedCharacters):
-        line, col, pos = err.line, err.column, err.pos_in_stream
-        bad = source[pos] if pos is not None and pos < len(source) else "?"
+        bad = source[pos] if pos < len(source) else "?"
         code, message = "E101", f"unexpected character `{bad}`"
-        span = Span(line, col, line, col + 1, pos or 0, (pos or 0) + 1)
+        span = Span(err.line, err.column, err.line, err.column + 1, pos, pos + 1)
         if label is None:
             hint = "this character is not part of the mission language (comments start with `#`)"
-            return Diagnostic(code, message, span, hint)
-    elif isinstance(err, UnexpectedToken):
-        tok = err.token
-        if tok.type == "$END":
-            code, message = "E103", "the mission ends too early"
-            span = _end_span(source)
-        else:
-            code, message = "E102", f"unexpected {_token_text(tok)}"
-            span = _tok_span(tok)
-    elif isinstance(err, UnexpectedEOF):
-        code, message, span = "E103", "the mission ends too early", _end_span(source)
+            return Diagnostic(
+                code, message, span, f"{hint}; {fallback_hint}" if fallback_hint else hint
+            )
+    elif isinstance(err, UnexpectedToken) and err.token.type != "$END":
+        code, message = "E102", f"unexpected {_token_text(err.token)}"
+        span = _tok_span(err.token)
     else:
-        code, message, span = "E102", "syntax error", _end_span(source)
+        code, message, span = "E103", "the mission ends too early", _end_span(source)
 
+    if any(w.lower() in _DIRECTION_WORDS for w in _recent_names(source, pos)):
+        return Diagnostic(
+            code,
+            f"{message}: a circling direction is `cw` or `ccw`",
+            span,
+            "write e.g. `circle pole times 2 ccw`",
+        )
     if label is not None:
         title, hint, _ = _EXAMPLES[label]
         return Diagnostic(
