@@ -18,6 +18,8 @@ from m3pdsl.compiler.catalog import Kind, ParamSpec
 from m3pdsl.diagnostics import Diagnostic, Severity, Span
 from m3pdsl.geometry import shapes
 from m3pdsl.grammar import ast
+from m3pdsl.grammar.parser import RESERVED_FOR_AGENTS_AND_POINTS, RESERVED_FOR_OBSTACLES
+from m3pdsl.grammar.printer import of_word
 from m3pdsl.ir import models as ir
 
 TOL = 1e-9
@@ -98,6 +100,7 @@ class Checker:
         self.node_kind: dict[str, tuple[str, str]] = {}  # agent quantity -> (modality, quantity)
         self.attempted: set[str] = set()  # quantities a coupling tried to set, valid or not
         self.coupling_spans: dict[str, Span] = {}
+        self.bad_names: set[str] = set()  # reserved words used as names (E208)
 
     # -- reporting ---------------------------------------------------------------------------
     def error(self, code: str, message: str, span: Span | None, hint: str | None = None) -> None:
@@ -274,6 +277,18 @@ class Checker:
             if kind is None:
                 continue
             name = s.name.text
+            reserved = (
+                RESERVED_FOR_OBSTACLES if kind == "obstacle" else RESERVED_FOR_AGENTS_AND_POINTS
+            )
+            if kind in ("agent", "point", "obstacle") and name in reserved:
+                self.bad_names.add(name)
+                self.error(
+                    "E208",
+                    f"`{name}` is a keyword and cannot name {_article(kind)} {kind}",
+                    s.name.span,
+                    f"rename it, e.g. `{name}_1` (where a statement or an obstacle name can start, "
+                    "the keyword always wins)",
+                )
             if name in self.decls:
                 first = self.decls[name]
                 self.error(
@@ -341,7 +356,9 @@ class Checker:
 
     def _check_inside_workspace(self, shape: shapes.ConvexShape, what: str, span: Span) -> None:
         lo, hi = shape.bounds()
-        wlo, whi = self.ws_lower[: shape.dim], self.ws_upper[: shape.dim]
+        if len(self.ws_lower) != shape.dim:
+            return
+        wlo, whi = self.ws_lower, self.ws_upper
         if any(
             h <= a + TOL or low >= b - TOL for low, h, a, b in zip(lo, hi, wlo, whi, strict=True)
         ):
@@ -358,7 +375,9 @@ class Checker:
             self._check_inside_workspace(shape, f"obstacle `{o.name.text}`", o.shape.span)
             if self._owns(o):
                 self.obstacle_shapes[o.name.text] = shape
-        return ir.Obstacle(name=o.name.text, shape=shape_ir) if shape_ir else None
+        if shape_ir is None or o.name.text in self.bad_names:
+            return None
+        return ir.Obstacle(name=o.name.text, shape=shape_ir)
 
     def check_object(self, o: ast.ObjectDecl) -> ir.GraspObject | None:
         what = f"object `{o.name.text}`"
@@ -384,7 +403,7 @@ class Checker:
         if p.position is None:
             if self._owns(p):
                 self.points[name] = None
-            return ir.SharedPoint(name=name)
+            return None if name in self.bad_names else ir.SharedPoint(name=name)
         pos = self.vector(p.position, f"point `{name}`")
         if pos is None:
             return None
@@ -392,7 +411,7 @@ class Checker:
         if self._owns(p):
             self.points[name] = pos
             self.fix(name, pos, p.position.span, f"point `{name}`")
-        return ir.SharedPoint(name=name, position=list(pos))
+        return None if name in self.bad_names else ir.SharedPoint(name=name, position=list(pos))
 
     def fix(self, node: str, value, span: Span, who: str) -> None:
         """Give a coupling class a fixed position; two different ones over-determine it."""
@@ -1269,8 +1288,7 @@ def _style_key(s: ir.Style) -> tuple:
 def _style_text(s: ir.Style) -> str:
     times = f" times {s.times}" if s.times != 1 else ""
     if s.kind == "pass":
-        of = " of" if s.side.value in ("left", "right", "front", "back") else ""
-        return f"pass {s.side.value}{of} {s.obstacle}{times}"
+        return f"pass {s.side.value}{of_word(s.side.value)} {s.obstacle}{times}"
     return f"circle {s.obstacle}{times}" + (f" {s.direction}" if s.direction else "")
 
 

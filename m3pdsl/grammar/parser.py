@@ -26,10 +26,62 @@ def grammar_text() -> str:
     return resources.files("m3pdsl.grammar").joinpath(GRAMMAR_FILE).read_text()
 
 
+STATEMENT_KEYWORDS = (
+    "workspace",
+    "obstacle",
+    "object",
+    "agent",
+    "point",
+    "distance",
+    "minimize",
+    "maximize",
+    "satisfy",
+    "discretize",
+    "solve",
+)
+# Where a name and a keyword could both stand, Lark's contextual lexer reads the keyword; these
+# names can therefore never be written there (the checker rejects them as names, E208).
+RESERVED_FOR_AGENTS_AND_POINTS = (*STATEMENT_KEYWORDS, "x")
+RESERVED_FOR_OBSTACLES = ("of",)
+_BLOCK_KEYWORDS = ("pass", "circle", "then", "times", "cw", "ccw")
+
+_NAME_RE = "/[A-Za-z_][A-Za-z0-9_]*/"
+
+
+def _excluding(words) -> str:
+    return f"{_NAME_RE} & ~(" + " | ".join(f'"{w}"' for w in words) + ")"
+
+
+# (rule as written in m3p.lark, the same rule for llguidance)
+_LLGUIDANCE_RULES = (
+    ('agent: "agent" NAME', 'agent: "agent" SNAME'),
+    ('"point" NAME "=" vector', '"point" SNAME "=" vector'),
+    ('"point" NAME "free"', '"point" SNAME "free"'),
+    ('obstacle: "obstacle" NAME', 'obstacle: "obstacle" ONAME'),
+    ("param: NAME value", "param: KEY value"),
+    ('pass_style: "pass" side [of] NAME [times]', 'pass_style: "pass" side [of] ONAME [times]'),
+    ('coupling: ref "=" operand', 'coupling: sref "=" operand\nsref: SNAME ["." NAME] -> ref'),
+)
+
+
 def llguidance_grammar() -> str:
-    """The grammar for llguidance (vLLM's structured outputs): the same rules, plus the one option
-    llguidance needs to let a mission open with a comment or blank lines like Lark does."""
-    return '%llguidance {"allow_initial_skip": true}\n' + grammar_text()
+    """The grammar for llguidance (vLLM's structured outputs).
+
+    llguidance's lexer lets a name stand wherever a keyword may, where Lark's contextual lexer
+    always takes the keyword; the names at those places exclude the keywords here, so that the
+    decoder accepts what Lark parses. `allow_initial_skip` lets a mission open with a comment.
+    """
+    text = grammar_text()
+    for lark_rule, guided in _LLGUIDANCE_RULES:
+        if text.count(lark_rule) != 1:
+            raise AssertionError(f"m3p.lark changed: cannot find `{lark_rule}` once")
+        text = text.replace(lark_rule, guided)
+    terminals = (
+        f"KEY: {_excluding(_BLOCK_KEYWORDS)}\n"
+        f"SNAME: {_excluding(RESERVED_FOR_AGENTS_AND_POINTS)}\n"
+        f"ONAME: {_excluding(RESERVED_FOR_OBSTACLES)}\n"
+    )
+    return '%llguidance {"allow_initial_skip": true}\n' + text + terminals
 
 
 def _span(meta) -> Span:
@@ -397,6 +449,11 @@ def _accepts_before(source: str, pos: int) -> set[str]:
         return set()
 
 
+_STATEMENT_BEFORE = re.compile(
+    r"\b(agent|obstacle|object|point|distance|minimize|maximize|satisfy|discretize|solve|workspace)"
+    r"\b\s+[A-Za-z_][A-Za-z0-9_]*\s*$"
+)
+
 _DIRECTION_WORDS = {
     "clockwise",
     "counterclockwise",
@@ -446,6 +503,14 @@ def syntax_diagnostic(err: UnexpectedInput, source: str) -> Diagnostic:
         )
     if label is not None:
         title, hint, _ = _EXAMPLES[label]
+        keyword = _STATEMENT_BEFORE.search(source[:pos])
+        if keyword is not None and "not closed" in title:
+            # inside a block a statement keyword reads as a parameter key: point at it instead
+            k = keyword.start(1)
+            line = source.count("\n", 0, k) + 1
+            col = k - (source.rfind("\n", 0, k) + 1) + 1
+            span = Span(line, col, line, col + len(keyword.group(1)), k, k + len(keyword.group(1)))
+            return Diagnostic(code, f"{title} before this `{keyword.group(1)}`", span, hint)
         return Diagnostic(
             code, f"{message}: {title}", span, f"{hint}; {fallback_hint}" if fallback_hint else hint
         )

@@ -40,6 +40,11 @@ def shape(s: ast.Shape) -> str:
     return "polygon [" + ", ".join(value(v) for v in s.vertices) + "]"
 
 
+def of_word(side: str) -> str:
+    """` of` after the sides that read `left of`; `above` and `below` read without it."""
+    return " of" if side in ("left", "right", "front", "back") else ""
+
+
 def style(s: ast.Style) -> str:
     times = (
         f" times {num(s.times.value, s.times.text)}"
@@ -47,7 +52,7 @@ def style(s: ast.Style) -> str:
         else ""
     )
     if isinstance(s, ast.PassStyle):
-        of = " of" if s.side.text in ("left", "right", "front", "back") else ""
+        of = " of" if of_word(s.side.text) or s.obstacle.text == "of" else ""
         return f"pass {s.side.text}{of} {s.obstacle.text}{times}"
     direction = f" {s.direction.text}" if s.direction is not None else ""
     return f"circle {s.obstacle.text}{times}{direction}"

@@ -8,14 +8,43 @@ level couplings (`arm.base = drone.goal`) stay in `couplings`. Lowering treats b
 
 from __future__ import annotations
 
+import re
 from enum import StrEnum
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from m3pdsl.grammar.parser import RESERVED_FOR_AGENTS_AND_POINTS, RESERVED_FOR_OBSTACLES
 
 IR_VERSION = 1
 
 Vector = list[float]
+
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def _name(value: str) -> str:
+    if not _NAME.match(value):
+        raise ValueError(
+            f"{value!r} is not a name: use letters, digits and `_`, not starting with a digit"
+        )
+    return value
+
+
+def _reserved(words: tuple[str, ...]):
+    def check(value: str) -> str:
+        if value in words:
+            raise ValueError(
+                f"{value!r} is a keyword of the mission language and cannot be this name"
+            )
+        return value
+
+    return AfterValidator(check)
+
+
+Name = Annotated[str, AfterValidator(_name)]
+AgentOrPointName = Annotated[Name, _reserved(RESERVED_FOR_AGENTS_AND_POINTS)]
+ObstacleName = Annotated[Name, _reserved(RESERVED_FOR_OBSTACLES)]
 
 
 class _Model(BaseModel):
@@ -48,12 +77,12 @@ Shape = Annotated[Box | Polygon, Field(discriminator="kind")]
 
 
 class Obstacle(_Model):
-    name: str
+    name: ObstacleName
     shape: Shape
 
 
 class GraspObject(_Model):
-    name: str
+    name: Name
     shape: Shape
 
 
@@ -97,7 +126,7 @@ class Instruction(_Model):
 
 class UavAgent(_Model):
     modality: Literal["uav"] = "uav"
-    name: str
+    name: AgentOrPointName
     start: PointSpec | None = None
     goal: PointSpec | None = None
     segments: int | None = None
@@ -108,7 +137,7 @@ class ArmAgent(_Model):
     """A planar articulated chain from `base` whose tip reaches `target`."""
 
     modality: Literal["arm"] = "arm"
-    name: str
+    name: AgentOrPointName
     links: list[float]
     base: PointSpec | None = None
     target: PointSpec | None = None
@@ -119,7 +148,7 @@ class ArmAgent(_Model):
 
 class BipedAgent(_Model):
     modality: Literal["biped"] = "biped"
-    name: str
+    name: AgentOrPointName
     left: PointSpec | None = None
     right: PointSpec | None = None
     goal: PointSpec | None = None
@@ -131,7 +160,7 @@ class FingersAgent(_Model):
     """Contact selection on an object: `count` fingers, friction `friction`, no kinematics."""
 
     modality: Literal["fingers"] = "fingers"
-    name: str
+    name: AgentOrPointName
     object: str
     count: int
     friction: float
@@ -142,7 +171,7 @@ class GripperAgent(_Model):
     """The paper's grasp: an arm chain from `base` whose tip holds contacts it selects on `object`."""
 
     modality: Literal["gripper"] = "gripper"
-    name: str
+    name: AgentOrPointName
     object: str
     links: list[float]
     base: PointSpec | None = None
@@ -163,7 +192,7 @@ Agent = Annotated[
 class SharedPoint(_Model):
     """A named point: fixed at `position`, or free (None) and chosen by the solver in free space."""
 
-    name: str
+    name: AgentOrPointName
     position: Vector | None = None
 
 
