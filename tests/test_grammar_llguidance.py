@@ -9,13 +9,12 @@ from __future__ import annotations
 import re
 
 import pytest
-
-from m3pdsl.compiler import run_front_end
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from lark.exceptions import UnexpectedInput
 from missions_corpus import all_cases
 
+from m3pdsl.compiler import run_front_end
 from m3pdsl.grammar.parser import _lark, grammar_text, llguidance_grammar
 
 llguidance = pytest.importorskip("llguidance")
