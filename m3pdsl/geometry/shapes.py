@@ -44,10 +44,11 @@ def box(lower, upper) -> ConvexShape:
     eye = np.eye(d)
     A = np.vstack([eye, -eye])
     b = np.concatenate([hi, -lo])
-    corners = np.array(np.meshgrid(*[[lo[i], hi[i]] for i in range(d)], indexing="ij"))
-    verts = corners.reshape(d, -1).T
     if d == 2:
         verts = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    else:
+        corners = np.array(np.meshgrid(*[[lo[i], hi[i]] for i in range(d)], indexing="ij"))
+        verts = corners.reshape(d, -1).T
     return ConvexShape(A, b, verts)
 
 

@@ -6,12 +6,11 @@ import re
 from functools import cache
 from importlib import resources
 
-from lark import Lark, Token, Transformer, v_args
+from lark import Lark, Token, Tree
 from lark.exceptions import (
     UnexpectedCharacters,
     UnexpectedInput,
     UnexpectedToken,
-    VisitError,
 )
 
 from m3pdsl.diagnostics import Diagnostic, MissionError, Span
@@ -104,9 +103,8 @@ def _keyword(children: list) -> ast.Ident:
     return _ident(children[0])
 
 
-@v_args(meta=True)
-class _AstBuilder(Transformer):
-    """Builds AST nodes bottom-up while the LALR parser reduces (no intermediate tree)."""
+class _AstBuilder:
+    """One method per grammar rule (or alias): `(meta, children) -> AST node`, called bottom-up."""
 
     def start(self, meta, children):
         return tuple(children)
@@ -213,6 +211,12 @@ class _AstBuilder(Transformer):
 _BUILDER = _AstBuilder()
 
 
+def _build(tree: Tree):
+    """Bottom-up dispatch on rule names: what Lark's Transformer does, at less than half the cost."""
+    children = [_build(c) if isinstance(c, Tree) else c for c in tree.children]
+    return getattr(_BUILDER, tree.data)(tree.meta, children)
+
+
 @cache
 def _lark() -> Lark:
     return Lark(
@@ -243,10 +247,7 @@ def parse(source: str, filename: str = "<mission>") -> ast.Mission:
         tree = _lark().parse(source)
     except UnexpectedInput as err:
         raise MissionError([syntax_diagnostic(err, source)], source, filename) from None
-    try:
-        statements = _BUILDER.transform(tree)
-    except VisitError as err:
-        raise err.orig_exc from None
+    statements = _build(tree)
     return ast.Mission(tuple(statements), _comments(source))
 
 
