@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from m3pdsl.geometry.shapes import ConvexShape
+from m3pdsl.geometry.shapes import ConvexShape, box, overlap_depth
 
 _MARGIN = 1e-6
 
@@ -121,3 +121,117 @@ def safe_regions(
         hp = Iris(drake_obstacles, p, domain, options)
         regions.append(Region(np.asarray(hp.A()), np.asarray(hp.b()), f"iris:{len(regions)}"))
     return regions
+
+
+def box_region(lower, upper, label: str) -> Region:
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    d = lo.size
+    eye = np.eye(d)
+    return Region(np.vstack([eye, -eye]), np.concatenate([hi, -lo]), label)
+
+
+# side -> (axis, +1 beyond the upper face / -1 beyond the lower face); 2D uses x and y only.
+_SIDE_AXES_2D = {"left": (0, -1), "right": (0, 1), "below": (1, -1), "above": (1, 1)}
+_SIDE_AXES_3D = {
+    "left": (0, -1),
+    "right": (0, 1),
+    "front": (1, -1),
+    "back": (1, 1),
+    "below": (2, -1),
+    "above": (2, 1),
+}
+
+
+@dataclass(frozen=True)
+class SideBoxes:
+    """The paper's `augment_iris_regions` for one `pass SIDE of OBSTACLE`: a box along the side
+    (`main`) and one at each end of it (`ends`), overlapping `main` so a path can run through."""
+
+    main: Region
+    ends: tuple[Region, Region]
+
+
+def _clear(lo, hi, obstacles: list[ConvexShape], own: ConvexShape) -> bool:
+    """Whether the box [lo, hi] keeps out of every obstacle but `own` (touching is fine)."""
+    probe = box(lo, hi)
+    return not any(o is not own and overlap_depth(probe, o) > 1e-9 for o in obstacles)
+
+
+def side_boxes(
+    obstacle: ConvexShape,
+    side: str,
+    name: str,
+    lower,
+    upper,
+    width: float,
+    obstacles: list[ConvexShape],
+) -> SideBoxes | str:
+    """Side boxes of `obstacle` for passing it on `side`, or the reason there is no room."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    d = lower.size
+    axes = _SIDE_AXES_2D if d == 2 else _SIDE_AXES_3D
+    axis, sign = axes[side]
+    through = 1 if axis == 0 else 0  # the direction a pass runs along the side
+    olo, ohi = obstacle.bounds()
+    lo, hi = olo.copy(), ohi.copy()
+    if sign < 0:
+        lo[axis], hi[axis] = olo[axis] - width, olo[axis]
+    else:
+        lo[axis], hi[axis] = ohi[axis], ohi[axis] + width
+    if lo[axis] < lower[axis] - 1e-9 or hi[axis] > upper[axis] + 1e-9:
+        room = (olo[axis] - lower[axis]) if sign < 0 else (upper[axis] - ohi[axis])
+        return (
+            f"no room to pass {side} of `{name}`: it leaves {max(room, 0):.3g} to the workspace "
+            f"wall, the side box needs {width:g}"
+        )
+    ends = []
+    for a, b in (
+        (olo[through] - width, olo[through] + width),
+        (ohi[through] - width, ohi[through] + width),
+    ):
+        elo, ehi = lo.copy(), hi.copy()
+        elo[through], ehi[through] = max(a, lower[through]), min(b, upper[through])
+        if ehi[through] - elo[through] < width * 0.5:
+            return f"no room to pass {side} of `{name}`: it touches the workspace wall"
+        ends.append((elo, ehi))
+    for blo, bhi in [(lo, hi), *ends]:
+        if not _clear(blo, bhi, obstacles, obstacle):
+            return f"no room to pass {side} of `{name}`: another obstacle blocks that side"
+    label = f"side:{name}:{side}"
+    return SideBoxes(
+        box_region(lo, hi, label),
+        (box_region(*ends[0], f"{label}:end0"), box_region(*ends[1], f"{label}:end1")),
+    )
+
+
+def ring_boxes(
+    obstacle: ConvexShape, name: str, lower, upper, width: float, obstacles: list[ConvexShape]
+) -> tuple[Region, Region, Region, Region] | str:
+    """Four boxes around an obstacle in the xy-plane (below, right, above, left: counter-clockwise),
+    overlapping at the corners, for `circle`; or the reason there is no room."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    olo, ohi = obstacle.bounds()
+    w = width
+    x0, y0, x1, y1 = olo[0], olo[1], ohi[0], ohi[1]
+    if (
+        x0 - w < lower[0] - 1e-9
+        or x1 + w > upper[0] + 1e-9
+        or y0 - w < lower[1] - 1e-9
+        or y1 + w > upper[1] + 1e-9
+    ):
+        return f"no room to circle `{name}`: it lies closer than {w:g} to the workspace wall"
+    rest_lo, rest_hi = olo[2:], ohi[2:]
+    rects = {
+        "below": ((x0 - w, y0 - w), (x1 + w, y0)),
+        "right": ((x1, y0 - w), (x1 + w, y1 + w)),
+        "above": ((x0 - w, y1), (x1 + w, y1 + w)),
+        "left": ((x0 - w, y0 - w), (x0, y1 + w)),
+    }
+    out = []
+    for side, (lo2, hi2) in rects.items():
+        lo = np.concatenate([lo2, rest_lo])
+        hi = np.concatenate([hi2, rest_hi])
+        if not _clear(lo, hi, obstacles, obstacle):
+            return f"no room to circle `{name}`: another obstacle blocks its {side} side"
+        out.append(box_region(lo, hi, f"ring:{name}:{side}"))
+    return tuple(out)
