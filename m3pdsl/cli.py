@@ -1,7 +1,9 @@
-"""`m3p`: check, format and describe missions (later: solve, export, bench).
+"""`m3p`: check, format, describe and solve missions.
 
 Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad usage or a file
-that cannot be read. `fmt --check` exits 1 when a file is not in canonical form.
+that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
+3 infeasible, 4 time limit without a solution, 5 a solution that fails verification, 6 solver
+error or a mission this build cannot lower.
 """
 
 from __future__ import annotations
@@ -20,6 +22,10 @@ from m3pdsl.ir import models as ir
 EXIT_OK = 0
 EXIT_MISSION_ERROR = 1
 EXIT_USAGE = 2
+EXIT_INFEASIBLE = 3
+EXIT_TIME_LIMIT = 4
+EXIT_VERIFY_FAILED = 5
+EXIT_SOLVER = 6
 
 
 class _Usage(Exception):
@@ -125,6 +131,72 @@ def cmd_schema(args) -> int:
     return EXIT_OK
 
 
+def cmd_solve(args) -> int:
+    from m3pdsl.backends import SolverError, Status
+    from m3pdsl.compiler.lower import LoweringError
+    from m3pdsl.pipeline import solve_mission
+
+    source, name = _read(args.file)
+    res = run_front_end(source, name)
+    if res.diagnostics:
+        print(render_all(res.diagnostics, source, name), file=sys.stderr)
+    if not res.ok:
+        return EXIT_MISSION_ERROR
+    try:
+        sol = solve_mission(res.mission, args.backend, args.solver, args.time_limit, args.gap)
+    except (SolverError, LoweringError) as err:
+        print(f"m3p: {err}", file=sys.stderr)
+        return EXIT_SOLVER
+    times = ", ".join(f"{k} {v:.2f} s" for k, v in sol.times.items())
+    obj = sol.result.objective if sol.result is not None else None
+    print(f"{name}: {sol.status.value}" + (f", objective {obj:.6g}" if obj is not None else ""))
+    print(f"  {sol.message}")
+    print(f"  times: {times}")
+    if sol.verdict is not None:
+        print("  verified: all checks passed" if sol.verdict.ok else "  verification FAILED:")
+        if not sol.verdict.ok:
+            print("    " + sol.verdict.summary().replace("\n", "\n    "))
+    if args.json:
+        Path(args.json).write_text(json.dumps(sol.to_json(), indent=2) + "\n")
+    if args.plot:
+        from m3pdsl.plot import plot_mission
+
+        plot_mission(
+            res.mission,
+            regions=sol.lowered.regions if sol.lowered is not None else None,
+            uav_paths=sol.paths or None,
+            points=sol.points or None,
+            title=f"{Path(name).stem}: {sol.status.value}",
+            out=args.plot,
+        )
+        print(f"  picture: {args.plot}")
+    if sol.status is Status.INFEASIBLE:
+        return EXIT_INFEASIBLE
+    if sol.status is Status.TIME_LIMIT:
+        return EXIT_TIME_LIMIT
+    if not sol.status.has_solution:
+        return EXIT_SOLVER
+    return EXIT_OK if sol.verified else EXIT_VERIFY_FAILED
+
+
+def cmd_solvers(args) -> int:
+    from m3pdsl.backends import solver_table
+
+    rows = solver_table()
+    if args.format == "json":
+        print(
+            json.dumps(
+                [r.__dict__ if hasattr(r, "__dict__") else r._asdict() for r in rows],
+                indent=2,
+                default=str,
+            )
+        )
+        return EXIT_OK
+    for r in rows:
+        print(r)
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="m3p",
@@ -145,6 +217,27 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("-i", "--in-place", action="store_true", help="rewrite the files")
     mode.add_argument("--check", action="store_true", help="exit 1 if a file is not formatted")
     p.set_defaults(func=cmd_fmt)
+
+    p = sub.add_parser(
+        "solve",
+        help="solve a mission, verify the plan against its geometry",
+        description="Compile a mission to one MIP, solve it, verify the solution.",
+        epilog="exit status: 0 solved and verified, 1 the mission has errors, 2 bad usage, "
+        "3 infeasible, 4 time limit without a solution, 5 verification failed, "
+        "6 solver error or a mission this build cannot lower",
+    )
+    p.add_argument("file", metavar="FILE", help="mission file (.m3p), or - for stdin")
+    p.add_argument("--backend", choices=("cvxpy", "pyomo"), help="modelling layer (default cvxpy)")
+    p.add_argument("--solver", help="MIP solver (default highs); see `m3p solvers`")
+    p.add_argument("--time-limit", type=float, metavar="S", help="seconds")
+    p.add_argument("--gap", type=float, help="relative MIP gap")
+    p.add_argument("--plot", metavar="OUT.png", help="write a picture of the plan")
+    p.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
+    p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("solvers", help="list the solvers this machine has and what each can do")
+    p.add_argument("--format", choices=("text", "json"), default="text")
+    p.set_defaults(func=cmd_solvers)
 
     p = sub.add_parser("schema", help="print the JSON Schema of the mission IR")
     p.add_argument("--out", metavar="FILE", help="write to FILE instead of stdout")

@@ -295,4 +295,11 @@ def near_missions(draw):
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.one_of(generated, near_missions()))
 def test_matcher_and_lark_agree_on_generated_strings(matcher, text):
-    assert matcher_accepts(matcher, text) == lark_parses(text), text
+    """What constrained decoding needs: everything the matcher lets through parses, and no valid
+    mission is lost. (Lark also parses some invalid missions the matcher already refuses, such
+    as a keyword used as a parameter key: `then (1, 2)`; the checker rejects those.)"""
+    accepted, parsed = matcher_accepts(matcher, text), lark_parses(text)
+    if accepted:
+        assert parsed, text
+    if parsed and not accepted:
+        assert not run_front_end(text).ok, text

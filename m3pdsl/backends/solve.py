@@ -1,0 +1,417 @@
+"""The one entry point, :func:`solve`: refusals, strategies and statuses, the same for every backend.
+
+MIQP strategies (``miqp=``):
+
+* ``"native"``: the solver takes the MIQP itself (SCIP, Gurobi).
+* ``"milp+qp"``: for MILP-only solvers (HiGHS solves MILP and continuous QP, not MIQP).
+  1. Solve :meth:`FlatModel.linearized` (each ``w*||Ax-b||^2`` becomes ``w*||Ax-b||_1``) as a MILP.
+  2. Fix the binary/integer columns to that assignment and solve the remaining convex QP: the
+     exact optimum *for that assignment*; this is the reported ``x`` and ``objective``.
+  3. Solve the continuous relaxation of the MIQP: its optimum is a valid bound, hence ``gap``.
+  The status is FEASIBLE (the assignment may be suboptimal for the MIQP), OPTIMAL only when the
+  relaxation bound closes the gap to ``1e-6``.
+  The two QP stages go to ``qp_solver``: ``"auto"`` takes Clarabel (an interior-point solver
+  that ships with CVXPY) where it is installed, else the MILP solver itself; measured on a
+  4,000-column trajectory QP, Clarabel took 0.09 s where HiGHS's active-set QP took 15 s.
+  ``qp_solver="highs"`` (or ``"pyomo/highs"``) keeps every stage on one solver.
+* ``"auto"``: native when the solver can, else ``milp+qp``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from m3pdsl.backends.base import Backend, Outcome, RawSolve, SolveOptions
+from m3pdsl.backends.capabilities import (
+    GUROBI_RESTRICTED,
+    Availability,
+    AvailabilityReport,
+    SolverCapabilities,
+)
+from m3pdsl.backends.registry import backend_names, get_backend
+from m3pdsl.backends.result import LicenseLimitError, SolverError, SolveResult, Status, relative_gap
+from m3pdsl.model import FlatModel, ProblemClass
+
+MIQP_STRATEGIES = ("auto", "native", "milp+qp")
+MILP_QP_MESSAGE = "MIQP solved as MILP counterpart + fixed-assignment QP"
+OPTIMALITY_TOLERANCE = 1e-6
+
+
+def solve(
+    model: FlatModel,
+    backend: str = "cvxpy",
+    solver: str = "highs",
+    time_limit: float | None = None,
+    gap: float | None = None,
+    threads: int | None = None,
+    verbose: bool = False,
+    miqp: str = "auto",
+    qp_solver: str = "auto",
+) -> SolveResult:
+    """Solve a flat model with ``solver`` through ``backend``.
+
+    ``miqp`` picks the MIQP strategy and ``qp_solver`` the solver of its QP stages
+    (``"auto"``, ``"<solver>"`` of the same backend, or ``"<backend>/<solver>"``); both are
+    described in this module's docstring.
+
+    Raises :class:`SolverError` for a request that cannot be served (unknown or missing solver,
+    a problem class or option the solver lacks, a model over Gurobi's size-limited license as
+    :class:`LicenseLimitError`); every solver outcome, good or bad, comes back as a
+    :class:`SolveResult`.
+    """
+    if time_limit is not None and not time_limit > 0:
+        raise ValueError(f"time_limit must be positive seconds, got {time_limit!r}")
+    if gap is not None and not gap >= 0:
+        raise ValueError(f"gap must be a nonnegative relative gap, got {gap!r}")
+    if threads is not None and threads < 1:
+        raise ValueError(f"threads must be at least 1, got {threads!r}")
+    if miqp not in MIQP_STRATEGIES:
+        raise ValueError(f"unknown MIQP strategy {miqp!r}; use one of {', '.join(MIQP_STRATEGIES)}")
+    if model.num_vars == 0:
+        raise SolverError(f"model {model.name!r} has no variables; nothing to solve")
+    model.check_convex()
+
+    be = get_backend(backend)
+    caps, report = be.require(solver)
+    pclass = model.problem_class()
+    strategy = _strategy(be, caps, pclass, miqp)
+    _check_options(be, caps, pclass, time_limit, gap, threads)
+    options = SolveOptions(time_limit, gap, threads, verbose)
+
+    trivial = _empty_infeasible_row(model)
+    if trivial is not None:
+        return SolveResult(
+            status=Status.INFEASIBLE,
+            objective=None,
+            bound=None,
+            gap=None,
+            x=None,
+            solve_time_s=0.0,
+            solver=solver,
+            backend=backend,
+            message=f"row {trivial} has no variables and its bounds exclude 0",
+            strategy=strategy,
+            model=model,
+        )
+    if strategy == "native":
+        _check_license(model, caps, report)
+        return _finish(model, _run(be, model, caps, options), caps, options)
+    qp_be, qp_caps = _qp_stage_solver(be, caps, qp_solver, time_limit is not None)
+    lin = model.linearized()
+    _check_license(lin, caps, report)
+    return _solve_milp_qp(be, caps, model, lin, options, qp_be, qp_caps)
+
+
+def _qp_stage_solver(
+    be: Backend, caps: SolverCapabilities, qp_solver: str, timed: bool
+) -> tuple[Backend, SolverCapabilities]:
+    """The (backend, solver) for the QP stages of milp+qp."""
+    if qp_solver == "auto":
+        for name, solver in ((be.name, "clarabel"), ("cvxpy", "clarabel")):
+            other = get_backend(name)
+            if solver in [c.solver for c in other.known_solvers()] and other.availability(solver):
+                c = other.capabilities(solver)
+                if c.qp and (c.time_limit or not timed):
+                    return other, c
+        return be, caps
+    name, _, solver = qp_solver.rpartition("/")
+    other = get_backend(name or be.name)
+    c, _ = other.require(solver)
+    if not c.qp:
+        raise SolverError(
+            f"qp_solver {qp_solver!r} cannot solve QP problems; {_who_can(other, ProblemClass.QP)}"
+        )
+    if timed and not c.time_limit:
+        raise SolverError(f"qp_solver {qp_solver!r} has no time-limit option")
+    return other, c
+
+
+def _strategy(be: Backend, caps: SolverCapabilities, pclass: ProblemClass, miqp: str) -> str:
+    if pclass is not ProblemClass.MIQP:
+        if not caps.supports(pclass):
+            raise SolverError(
+                f"solver {caps.solver!r} ({be.name}) cannot solve {pclass.value} problems; "
+                f"{_who_can(be, pclass)}"
+            )
+        return "native"
+    if miqp == "native" or (miqp == "auto" and caps.miqp):
+        if not caps.miqp:
+            raise SolverError(
+                f"solver {caps.solver!r} ({be.name}) does not solve MIQP natively; use "
+                f"miqp='milp+qp' or {_who_can(be, ProblemClass.MIQP)}"
+            )
+        return "native"
+    if not caps.miqp_via_milp_qp:
+        raise SolverError(
+            f"solver {caps.solver!r} ({be.name}) can neither solve MIQP natively nor serve the "
+            f"milp+qp strategy (it needs MILP and QP); {_who_can(be, ProblemClass.MIQP)}"
+        )
+    return "milp+qp"
+
+
+def _who_can(be: Backend, pclass: ProblemClass, attr: str | None = None) -> str:
+    def ok(c: SolverCapabilities) -> bool:
+        return getattr(c, attr) if attr else c.supports(pclass)
+
+    here = [c.solver for c in be.known_solvers() if ok(c) and be.availability(c.solver)]
+    text = f"installed {be.name} solvers that can: {', '.join(here) or 'none'}"
+    others = []
+    for name in backend_names():
+        if name == be.name:
+            continue
+        other = get_backend(name)
+        others += [
+            f"{name}/{c.solver}"
+            for c in other.known_solvers()
+            if ok(c) and other.availability(c.solver)
+        ]
+    if others:
+        text += f" (other backends: {', '.join(others)})"
+    return text
+
+
+def _check_options(
+    be: Backend,
+    caps: SolverCapabilities,
+    pclass: ProblemClass,
+    time_limit: float | None,
+    gap: float | None,
+    threads: int | None,
+) -> None:
+    if time_limit is not None and not caps.time_limit:
+        raise SolverError(
+            f"solver {caps.solver!r} ({be.name}) has no time-limit option, so time_limit="
+            f"{time_limit} cannot be honoured; {_who_can(be, pclass, 'time_limit')}"
+        )
+    if gap is not None and pclass.has_integers and not caps.gap:
+        raise SolverError(
+            f"solver {caps.solver!r} ({be.name}) has no relative-gap option; "
+            f"{_who_can(be, pclass, 'gap')}"
+        )
+    if threads is not None and threads > 1 and not caps.threads:
+        raise SolverError(
+            f"solver {caps.solver!r} ({be.name}) has no thread setting; "
+            f"{_who_can(be, pclass, 'threads')}"
+        )
+
+
+def _check_license(model: FlatModel, caps: SolverCapabilities, report: AvailabilityReport) -> None:
+    if caps.module != "gurobipy" or report.availability is not Availability.LICENSE_LIMITED:
+        return
+    s = model.stats()
+    if GUROBI_RESTRICTED.exceeded(s.num_vars, s.num_rows, model.has_quadratic):
+        raise LicenseLimitError(GUROBI_RESTRICTED.message(s.num_vars, s.num_rows))
+
+
+def _empty_infeasible_row(model: FlatModel) -> str | None:
+    for blk in model.constraint_blocks:
+        empty = np.diff(blk.A.indptr) == 0
+        bad = empty & ((blk.lb > 0) | (blk.ub < 0))
+        if bad.any():
+            return f"{blk.name!r}[{int(np.flatnonzero(bad)[0])}]"
+    return None
+
+
+def _finish(
+    model: FlatModel,
+    raw: RawSolve,
+    caps: SolverCapabilities,
+    options: SolveOptions,
+) -> SolveResult:
+    """Turn one solver run into a result: status from the outcome and whether a point exists."""
+    x = raw.x
+    o = raw.outcome
+    if o is Outcome.OPTIMAL:
+        status = Status.OPTIMAL if x is not None else Status.ERROR
+        why = "" if x is not None else "the solver reported optimal but returned no solution"
+    elif o in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT):
+        if x is not None:
+            status = Status.FEASIBLE
+            why = (
+                f"time limit of {options.time_limit} s reached with a solution"
+                if o is Outcome.TIME_LIMIT
+                else "a solver limit was reached with a solution"
+            )
+        elif o is Outcome.TIME_LIMIT:
+            status, why = (
+                Status.TIME_LIMIT,
+                f"time limit of {options.time_limit} s reached, no solution",
+            )
+        else:
+            status, why = Status.ERROR, "a solver limit was reached without a solution"
+    elif o is Outcome.INFEASIBLE:
+        status, why, x = Status.INFEASIBLE, "infeasible", None
+    elif o is Outcome.UNBOUNDED:
+        status, why, x = Status.UNBOUNDED, "unbounded", None
+    elif o is Outcome.INFEASIBLE_OR_UNBOUNDED:
+        status, why, x = Status.ERROR, "infeasible or unbounded, and the check could not tell", None
+    else:
+        status, why, x = Status.ERROR, "the solver failed", None
+    objective = model.objective_value(x) if x is not None else None
+    if model.has_integers:
+        bound = raw.bound if x is not None else None
+    else:
+        bound = objective if status is Status.OPTIMAL else None
+    overran = ""
+    if options.time_limit is not None and raw.solve_time_s > 1.2 * options.time_limit + 1.0:
+        overran = (
+            f"the solver overran its time limit ({raw.solve_time_s:.1f} s for "
+            f"{options.time_limit} s)"
+        )
+    parts = [
+        p
+        for p in (
+            why,
+            overran,
+            f"{caps.solver} status {raw.solver_status}" if raw.solver_status else "",
+            raw.detail,
+        )
+        if p
+    ]
+    return SolveResult(
+        status=status,
+        objective=objective,
+        bound=bound,
+        gap=relative_gap(objective, bound),
+        x=x,
+        solve_time_s=raw.solve_time_s,
+        solver=caps.solver,
+        backend=caps.backend,
+        message="; ".join(parts),
+        wall_time_s=raw.wall_time_s,
+        model=model,
+    )
+
+
+def _run(
+    be: Backend, model: FlatModel, caps: SolverCapabilities, options: SolveOptions
+) -> RawSolve:
+    """One solver run; an 'infeasible or unbounded' answer is settled by a feasibility solve."""
+    raw = be.solve_model(model, caps.solver, options)
+    if raw.outcome is not Outcome.INFEASIBLE_OR_UNBOUNDED:
+        return raw
+    feas = be.solve_model(model.without_objective(), caps.solver, options)
+    total = dataclasses.replace(
+        raw,
+        solve_time_s=raw.solve_time_s + feas.solve_time_s,
+        wall_time_s=raw.wall_time_s + feas.wall_time_s,
+    )
+    if feas.outcome is Outcome.INFEASIBLE:
+        return dataclasses.replace(
+            total,
+            outcome=Outcome.INFEASIBLE,
+            x=None,
+            detail="infeasible or unbounded; the feasibility problem is infeasible",
+        )
+    if feas.x is not None and feas.outcome in (
+        Outcome.OPTIMAL,
+        Outcome.TIME_LIMIT,
+        Outcome.OTHER_LIMIT,
+    ):
+        return dataclasses.replace(
+            total,
+            outcome=Outcome.UNBOUNDED,
+            x=None,
+            detail="infeasible or unbounded; the feasibility problem has a solution",
+        )
+    return total
+
+
+def _remaining(options: SolveOptions, started: float, floor: float) -> SolveOptions:
+    if options.time_limit is None:
+        return options
+    left = options.time_limit - (time.perf_counter() - started)
+    return dataclasses.replace(options, time_limit=max(left, floor * options.time_limit))
+
+
+def _solve_milp_qp(
+    be: Backend,
+    caps: SolverCapabilities,
+    model: FlatModel,
+    lin: FlatModel,
+    options: SolveOptions,
+    qp_be: Backend,
+    qp_caps: SolverCapabilities,
+) -> SolveResult:
+    """The milp+qp strategy (see the module docstring); ``lin`` is ``model.linearized()``."""
+    started = time.perf_counter()
+    qp_options = options if qp_caps.threads else dataclasses.replace(options, threads=None)
+    milp = _run(be, lin, caps, options)
+    solve_time = milp.solve_time_s
+
+    def done(res: SolveResult, extra: str = "") -> SolveResult:
+        res.strategy = "milp+qp"
+        res.solve_time_s = solve_time
+        res.wall_time_s = time.perf_counter() - started
+        res.model = model
+        res.message = f"{MILP_QP_MESSAGE}: " + "; ".join(p for p in (extra, res.message) if p)
+        return res
+
+    if milp.outcome is Outcome.UNBOUNDED:
+        res = _finish(lin, milp, caps, options)
+        res.status = Status.ERROR
+        return done(
+            res,
+            "the MILP counterpart (L1 objective) is unbounded, which does not settle the "
+            "MIQP; use a native MIQP solver (scip, gurobi)",
+        )
+    if milp.x is None or milp.outcome not in (
+        Outcome.OPTIMAL,
+        Outcome.TIME_LIMIT,
+        Outcome.OTHER_LIMIT,
+    ):
+        return done(_finish(lin, milp, caps, options), "MILP stage")
+    x_milp = milp.x[: model.num_vars]
+
+    fixed = model.with_integers_fixed(x_milp)
+    qp = _run(qp_be, fixed, qp_caps, _remaining(qp_options, started, 0.1))
+    solve_time += qp.solve_time_s
+    notes = [
+        f"MILP {caps.solver} status {milp.solver_status}",
+        f"QP stages by {qp_be.name}/{qp_caps.solver}",
+    ]
+    if qp.outcome is Outcome.OPTIMAL and qp.x is not None:
+        x = qp.x
+        notes.append("fixed-assignment QP optimal")
+    else:
+        x = x_milp
+        notes.append(
+            f"fixed-assignment QP not solved ({qp.outcome.value}, {qp.solver_status}); "
+            "reporting the MILP point"
+        )
+    objective = model.objective_value(x)
+
+    bound = None
+    if options.time_limit is None or time.perf_counter() - started < options.time_limit:
+        relax = _run(qp_be, model.relaxed(), qp_caps, _remaining(qp_options, started, 0.0))
+        solve_time += relax.solve_time_s
+        if relax.outcome is Outcome.OPTIMAL and relax.x is not None:
+            bound = model.objective_value(relax.x)
+            notes.append("bound from the continuous relaxation")
+    gap = relative_gap(objective, bound)
+    status = Status.FEASIBLE
+    if gap is not None and abs(objective - bound) <= OPTIMALITY_TOLERANCE * max(
+        1.0, abs(objective)
+    ):
+        status = Status.OPTIMAL
+        notes.append("the relaxation bound proves the assignment optimal")
+    if milp.outcome is not Outcome.OPTIMAL:
+        notes.append("the MILP stage stopped at a limit")
+    res = SolveResult(
+        status=status,
+        objective=objective,
+        bound=bound,
+        gap=gap,
+        x=x,
+        solve_time_s=solve_time,
+        solver=caps.solver,
+        backend=caps.backend,
+        message="",
+        strategy="milp+qp",
+        wall_time_s=0.0,
+        model=model,
+    )
+    return done(res, "; ".join(notes))

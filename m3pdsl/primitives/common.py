@@ -1,0 +1,158 @@
+"""Building blocks every primitive shares: bulk sparse rows, region membership, equalities, crossings.
+
+Rows are assembled as COO triplets over the model's global columns and added as one block each,
+never one scalar constraint at a time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from m3pdsl.geometry.regions import Region
+from m3pdsl.model import FlatModel, VarBlock
+
+
+def add_triplets(
+    model: FlatModel, name: str, rows, cols, vals, n_rows: int, sense: str, rhs
+) -> None:
+    """Add `n_rows` rows given as (row, column, value) triplets over global columns."""
+    A = sp.csr_matrix(
+        (np.asarray(vals, float), (np.asarray(rows, np.int64), np.asarray(cols, np.int64))),
+        shape=(n_rows, model.num_vars),
+    )
+    model.add_rows(name, A, sense, np.broadcast_to(np.asarray(rhs, float), (n_rows,)))
+
+
+def stack_regions(regions: Sequence[Region]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All regions' half-spaces stacked: (A, b, region index of each row)."""
+    A = np.vstack([r.A for r in regions])
+    b = np.concatenate([r.b for r in regions])
+    which = np.concatenate([np.full(len(r.b), i) for i, r in enumerate(regions)])
+    return A, b, which
+
+
+def tight_big_m(A: np.ndarray, b: np.ndarray, lower, upper) -> np.ndarray:
+    """Per row, the largest violation `a.x - b` over the workspace box: the smallest valid big-M."""
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    return np.maximum(A * lo, A * hi).sum(axis=1) - b
+
+
+def add_assignment(model: FlatModel, name: str, H: VarBlock) -> None:
+    """Each row of H (one per point set) picks exactly one region: sum_r H[j, r] = 1."""
+    n, R = H.shape
+    rows = np.repeat(np.arange(n), R)
+    add_triplets(model, name, rows, H.index.reshape(-1), np.ones(n * R), n, "==", 1.0)
+
+
+def add_membership(
+    model: FlatModel,
+    name: str,
+    points: np.ndarray,
+    H: VarBlock,
+    regions: Sequence[Region],
+    lower,
+    upper,
+    big_m: float | None = None,
+) -> None:
+    """Big-M region membership: `A_r p <= b_r + M (1 - H[j, r])` for every point p of group j.
+
+    `points` holds global column indices with shape (groups, points per group, dim); group j is
+    assigned by row j of H. With `big_m` None each row gets its own tight M from the workspace
+    box, and rows that the whole workspace satisfies are dropped.
+    """
+    A, b, which = stack_regions(regions)
+    M = tight_big_m(A, b, lower, upper) if big_m is None else np.full(len(b), float(big_m))
+    keep = M > 1e-9
+    A, b, which, M = A[keep], b[keep], which[keep], M[keep]
+    groups, per, d = points.shape
+    m = len(b)
+    # one row per (group, point, half-space)
+    g = np.repeat(np.arange(groups), per * m)
+    k = np.tile(np.repeat(np.arange(per), m), groups)
+    i = np.tile(np.arange(m), groups * per)
+    n_rows = g.size
+    row_ids = np.arange(n_rows)
+    coord_cols = points[g, k][:, :]  # (rows, d)
+    rows = np.concatenate([np.repeat(row_ids, d), row_ids])
+    cols = np.concatenate([coord_cols.reshape(-1), H.index[g, which[i]]])
+    vals = np.concatenate([A[i].reshape(-1), M[i]])
+    add_triplets(model, name, rows, cols, vals, n_rows, "<=", b[i] + M[i])
+
+
+def add_equal(model: FlatModel, name: str, a: np.ndarray, b: np.ndarray) -> None:
+    """Columns `a` equal columns `b`, entrywise."""
+    a, b = np.asarray(a).reshape(-1), np.asarray(b).reshape(-1)
+    n = a.size
+    rows = np.concatenate([np.arange(n), np.arange(n)])
+    add_triplets(
+        model,
+        name,
+        rows,
+        np.concatenate([a, b]),
+        np.concatenate([np.ones(n), -np.ones(n)]),
+        n,
+        "==",
+        0.0,
+    )
+
+
+def add_fixed(model: FlatModel, name: str, cols: np.ndarray, value) -> None:
+    """Columns equal a constant vector."""
+    cols = np.asarray(cols).reshape(-1)
+    n = cols.size
+    add_triplets(
+        model, name, np.arange(n), cols, np.ones(n), n, "==", np.asarray(value, float).reshape(-1)
+    )
+
+
+def add_crossings(
+    model: FlatModel, name: str, H: VarBlock, pairs: Sequence[tuple[int, int]]
+) -> VarBlock:
+    """Crossing indicators X[a, e] = H[a, p] * H[a+1, q] for each pair e = (p, q), linearised
+    (the paper's `X <= H_p,a`, `X <= H_q,a+1`, `X >= H_p,a + H_q,a+1 - 1`). Returns X, shape
+    (segments - 1, pairs)."""
+    n = H.shape[0] - 1
+    P = len(pairs)
+    X = model.add_vars(name, (n, P), lb=0.0, ub=1.0)
+    a = np.repeat(np.arange(n), P)
+    e = np.tile(np.arange(P), n)
+    p = np.array([pq[0] for pq in pairs])[e]
+    q = np.array([pq[1] for pq in pairs])[e]
+    x = X.index[a, e]
+    hp, hq = H.index[a, p], H.index[a + 1, q]
+    m = a.size
+    r = np.arange(m)
+    add_triplets(
+        model,
+        f"{name}.le_from",
+        np.r_[r, r],
+        np.r_[x, hp],
+        np.r_[np.ones(m), -np.ones(m)],
+        m,
+        "<=",
+        0.0,
+    )
+    add_triplets(
+        model,
+        f"{name}.le_to",
+        np.r_[r, r],
+        np.r_[x, hq],
+        np.r_[np.ones(m), -np.ones(m)],
+        m,
+        "<=",
+        0.0,
+    )
+    add_triplets(
+        model,
+        f"{name}.ge_both",
+        np.r_[r, r, r],
+        np.r_[x, hp, hq],
+        np.r_[np.ones(m), -np.ones(m), -np.ones(m)],
+        m,
+        ">=",
+        -1.0,
+    )
+    return X

@@ -1,0 +1,119 @@
+"""UAV missions end to end: lower, solve with real solvers, verify against the mission geometry."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from m3pdsl.backends import Status
+from m3pdsl.compiler import compile_text, load_mission
+from m3pdsl.compiler.lower import LoweringError, lower
+from m3pdsl.pipeline import solve_mission
+
+ROOT = Path(__file__).resolve().parents[2]
+TWO_BOXES = ROOT / "examples" / "uav_two_boxes.m3p"
+
+
+@pytest.mark.parametrize(
+    ("backend", "solver"), [("cvxpy", "highs"), ("pyomo", "highs"), ("cvxpy", "scip")]
+)
+def test_plain_uav_solves_and_verifies(backend, solver):
+    sol = solve_mission(load_mission(TWO_BOXES), backend=backend, solver=solver, time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    path = sol.paths["drone"]
+    assert path.shape == (6, 4, 2)
+    assert path[0, 0] == pytest.approx([-2.5, -2.5], abs=1e-6)
+    assert path[-1, 3] == pytest.approx([2.5, 2.5], abs=1e-6)
+
+
+def test_backends_agree_on_the_objective():
+    mission = load_mission(TWO_BOXES)
+    a = solve_mission(mission, backend="cvxpy", solver="highs", time_limit=60)
+    b = solve_mission(mission, backend="pyomo", solver="highs", time_limit=60)
+    assert a.result.objective == pytest.approx(b.result.objective, abs=1e-6)
+
+
+MEET = """
+workspace [-3, 3] x [-3, 3]
+obstacle block = box (-0.5, -0.5) .. (0.5, 0.5)
+point meet free
+agent a : uav { start (-2.5, -2.5) goal meet segments 4 }
+agent b : uav { start (2.5, 2.5) goal meet segments 4 }
+distance(meet, (2, -2)) <= 1
+minimize length(a) + length(b)
+"""
+
+
+def test_two_uavs_meet_at_a_free_point_within_range():
+    sol = solve_mission(compile_text(MEET), time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    meet = sol.points["meet"]
+    assert sol.paths["a"][-1, 3] == pytest.approx(meet, abs=1e-6)
+    assert sol.paths["b"][-1, 3] == pytest.approx(meet, abs=1e-6)
+    assert ((meet - [2, -2]) ** 2).sum() ** 0.5 <= 1 + 1e-6
+
+
+def test_circle_wedged_against_the_wall_is_infeasible_with_a_reason():
+    mission = compile_text(
+        "workspace [-3, 3] x [-3, 3]\n"
+        "obstacle post = box (-3, -0.5) .. (-2, 0.5)\n"
+        "agent d : uav { start (1, -2) goal (1, 2) circle post }\n"
+    )
+    sol = solve_mission(mission)
+    assert sol.status is Status.INFEASIBLE
+    assert "no room to circle `post`" in sol.message
+
+
+def test_other_modalities_are_refused_clearly():
+    mission = load_mission(ROOT / "tests" / "missions" / "ik_two_obstacles.m3p")
+    with pytest.raises(LoweringError, match="arm agents is not available yet"):
+        lower(mission)
+
+
+def test_cli_solve_writes_json_and_picture(tmp_path):
+    out_json, out_png = tmp_path / "r.json", tmp_path / "r.png"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "m3pdsl",
+            "solve",
+            str(TWO_BOXES),
+            "--json",
+            str(out_json),
+            "--plot",
+            str(out_png),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "verified: all checks passed" in proc.stdout
+    report = json.loads(out_json.read_text())
+    assert report["verified"] is True
+    assert "add_trajectory_continuity_constraints" in report["call_log"]
+    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_solve_exit_codes(tmp_path):
+    wedged = tmp_path / "w.m3p"
+    wedged.write_text(
+        "workspace [-3, 3] x [-3, 3]\nobstacle post = box (-3, -0.5) .. (-2, 0.5)\n"
+        "agent d : uav { start (1, -2) goal (1, 2) circle post }\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "m3pdsl", "solve", str(wedged)], capture_output=True, text=True
+    )
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    arm = ROOT / "tests" / "missions" / "ik_two_obstacles.m3p"
+    proc = subprocess.run(
+        [sys.executable, "-m", "m3pdsl", "solve", str(arm)], capture_output=True, text=True
+    )
+    assert proc.returncode == 6
+    assert "not available yet" in proc.stderr
