@@ -182,18 +182,29 @@ def cmd_solve(args) -> int:
 def cmd_solvers(args) -> int:
     from m3pdsl.backends import solver_table
 
-    rows = solver_table()
+    rows = [r.as_dict() for r in solver_table()]
     if args.format == "json":
-        print(
-            json.dumps(
-                [r.__dict__ if hasattr(r, "__dict__") else r._asdict() for r in rows],
-                indent=2,
-                default=str,
-            )
-        )
+        print(json.dumps(rows, indent=2, default=str))
         return EXIT_OK
-    for r in rows:
-        print(r)
+    flags = ("lp", "milp", "qp", "miqp", "time_limit", "gap")
+    head = ["backend", "solver", "available", *flags, "MIQP via"]
+    table = [
+        [
+            r["backend"],
+            r["solver"],
+            str(getattr(r["availability"], "name", r["availability"])).lower(),
+            *("yes" if r[f] else "-" for f in flags),
+            r["miqp_strategy"],
+        ]
+        for r in rows
+    ]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *table, strict=True)]
+    for line in [head, *table]:
+        print("  ".join(str(x).ljust(w) for x, w in zip(line, widths, strict=True)).rstrip())
+    notes = [f"  {r['backend']}/{r['solver']}: {r['reason']}" for r in rows if r["reason"]]
+    if notes:
+        print("\nnot fully available:")
+        print("\n".join(notes))
     return EXIT_OK
 
 

@@ -124,3 +124,12 @@ def test_schema(tmp_path):
 def test_bad_usage(args):
     proc = run(*args)
     assert proc.returncode == 2
+
+
+def test_solvers_table_and_json():
+    proc = run("solvers")
+    assert proc.returncode == 0
+    assert proc.stdout.splitlines()[0].split()[:3] == ["backend", "solver", "available"]
+    assert any(line.split()[:3] == ["cvxpy", "highs", "full"] for line in proc.stdout.splitlines())
+    rows = json.loads(run("solvers", "--format", "json").stdout)
+    assert {"cvxpy", "pyomo"} <= {r["backend"] for r in rows}
