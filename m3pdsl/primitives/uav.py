@@ -155,28 +155,27 @@ def add_abs_objective(model: FlatModel, name: str, A, weight: float) -> None:
     model.add_linear_objective(name, [(t, 1.0)], weight)
 
 
+def add_norm_objective(model: FlatModel, name: str, A, weight: float, norm: str = "l2") -> None:
+    """weight * ||A x||^2 (l2) or weight * ||A x||_1 (l1)."""
+    if norm == "l2":
+        model.add_sum_squares(name, A, 0.0, weight)
+    else:
+        add_abs_objective(model, name, A, weight)
+    model.log_call("add_objective")
+
+
 def add_smoothness(
     model: FlatModel, name: str, traj: Trajectory, weight: float, norm: str = "l2"
 ) -> None:
     """Integrated jerk of each segment (unit time per segment), squared (l2) or absolute (l1)."""
-    J = jerk_matrix(model, traj.C)
-    if norm == "l2":
-        model.add_sum_squares(name, J, 0.0, weight)
-    else:
-        add_abs_objective(model, name, J, weight)
-    model.log_call("add_objective")
+    add_norm_objective(model, name, jerk_matrix(model, traj.C), weight, norm)
 
 
 def add_length(
     model: FlatModel, name: str, traj: Trajectory, weight: float, norm: str = "l2"
 ) -> None:
     """Path-length proxy: the control polygon's steps, squared (l2) or absolute (l1)."""
-    S = step_matrix(model, traj.C)
-    if norm == "l2":
-        model.add_sum_squares(name, S, 0.0, weight)
-    else:
-        add_abs_objective(model, name, S, weight)
-    model.log_call("add_objective")
+    add_norm_objective(model, name, step_matrix(model, traj.C), weight, norm)
 
 
 # -- spatial styles --------------------------------------------------------------------------
