@@ -359,9 +359,9 @@ def _pass_2d(name, pts, shape, st: ir.Style, ws, n, s, tol) -> tuple[Check, floa
         f"{_COORD[axis]}={c[axis] + sign * face:g} to the wall at {_COORD[axis]}={c[axis] + sign * wall:g}"
     )
     done = hits[st.times - 1] if len(hits) >= st.times else None
-    ok = len(hits) == st.times
+    ok = len(hits) >= st.times
     times = f"{len(hits)} time{'s' if len(hits) != 1 else ''}"
-    detail = f"{label}: crosses the {st.side.value} ray {times}, needs {st.times} ({ray})"
+    detail = f"{label}: crosses the {st.side.value} ray {times}, needs at least {st.times} ({ray})"
     if others:
         detail += f"; crossings of the other rays: {', '.join(others)}"
     if hits and ok:
@@ -387,9 +387,9 @@ def _pass_3d(name, pts, shape, st: ir.Style, ws, n, s, tol) -> tuple[Check, floa
     visits = [((a + t_in[a]) / s, (b + t_out[b]) / s) for a, b in zip(starts, ends, strict=True)]
     box = " x ".join(f"{_COORD[i]} in [{glo[i]:g}, {ghi[i]:g}]" for i in range(3))
     label = _style_text(st)
-    ok = len(visits) == st.times
+    ok = len(visits) >= st.times
     times = f"{len(visits)} time{'s' if len(visits) != 1 else ''}"
-    detail = f"{label}: visits the {st.side.value} gate ({box}) {times}, needs {st.times}"
+    detail = f"{label}: visits the {st.side.value} gate ({box}) {times}, needs at least {st.times}"
     if visits and ok:
         detail += "; from " + ", ".join(f"{_where(a, n)} to {_where(b, n)}" for a, b in visits)
     done = visits[st.times - 1][1] if len(visits) >= st.times else None

@@ -303,7 +303,7 @@ def test_pass_left_vs_right_of_a_box(side):
     (f,) = wrong.failures()
     assert f.name == "pass" and f.value == 0
     other = "right" if side == "left" else "left"
-    assert f"crosses the {side} ray 0 times, needs 1" in f.detail
+    assert f"crosses the {side} ray 0 times, needs at least 1" in f.detail
     assert f"other rays: {other} 1" in f.detail
 
 
@@ -323,10 +323,15 @@ def test_passing_twice():
     v = verify_uav(twice, {"drone": zigzag})
     assert v.ok, v.summary()
     assert one(v, "pass").value == 2
+    # `times N` asks for at least N passes on that side (the paper's side-box crossings do not
+    # forbid more): the zigzag meets `pass left` once as well, and fails `times 3`
     once = twice.model_copy(deep=True)
     once.agents[0].instructions = [ins(pass_("left", "center"))]
-    p = one(verify_uav(once, {"drone": zigzag}), "pass")
-    assert not p.ok and "2 times, needs 1" in p.detail
+    assert one(verify_uav(once, {"drone": zigzag}), "pass").ok
+    thrice = twice.model_copy(deep=True)
+    thrice.agents[0].instructions = [ins(pass_("left", "center", 3))]
+    p = one(verify_uav(thrice, {"drone": zigzag}), "pass")
+    assert not p.ok and "2 times, needs at least 3" in p.detail
 
 
 def test_crossings_inside_the_obstacle_do_not_count():
@@ -421,7 +426,7 @@ def test_3d_gate_front_of_a_column():
     assert v.ok, v.summary()
     assert one(v, "pass").value == 1
     back = one(verify_uav(_gate_mission("back"), {"drone": path}), "pass")
-    assert not back.ok and "0 times, needs 1" in back.detail
+    assert not back.ok and "0 times, needs at least 1" in back.detail
 
 
 def test_3d_gate_above_the_column_is_not_in_front():
