@@ -117,3 +117,78 @@ def test_cli_solve_exit_codes(tmp_path):
     )
     assert proc.returncode == 6
     assert "not available yet" in proc.stderr
+
+
+BOX = "workspace [-3, 3] x [-3, 3]\nobstacle box1 = box (-0.6, -0.6) .. (0.6, 0.6)\n"
+
+
+@pytest.mark.parametrize(
+    ("style", "start", "goal"),
+    [
+        ("pass left of box1", (0, -2.5), (0, 2.5)),
+        ("pass right of box1", (0, -2.5), (0, 2.5)),
+        ("pass above box1", (-2.5, 0), (2.5, 0)),
+        ("pass below box1", (-2.5, 0), (2.5, 0)),
+        ("pass left of box1 then pass above box1", (0, -2.5), (2.5, 0)),
+    ],
+)
+@pytest.mark.parametrize(("backend", "solver"), [("cvxpy", "highs"), ("pyomo", "highs")])
+def test_spatial_styles_solve_and_verify(style, start, goal, backend, solver):
+    text = BOX + f"agent d : uav {{ start {start} goal {goal} segments 9 {style} }}\n"
+    sol = solve_mission(compile_text(text), backend=backend, solver=solver, time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+
+
+def test_the_wrong_side_fails_verification():
+    """A plan for `pass left` checked against `pass right`: the verifier reads the geometry."""
+    left = compile_text(
+        BOX + "agent d : uav { start (0, -2.5) goal (0, 2.5) segments 7 pass left of box1 }\n"
+    )
+    right = compile_text(
+        BOX + "agent d : uav { start (0, -2.5) goal (0, 2.5) segments 7 pass right of box1 }\n"
+    )
+    sol = solve_mission(left, time_limit=60)
+    assert sol.verified
+    from m3pdsl.verify import verify_uav
+
+    verdict = verify_uav(right, sol.paths)
+    assert [c.name for c in verdict.failures()] == ["pass"]
+
+
+THREE = """
+workspace [-3, 3] x [-3, 3]
+obstacle block = box (-0.4, -0.4) .. (0.4, 0.4)
+point meet free
+agent a : uav { start (-2.5, -2.5) goal meet segments 4 }
+agent b : uav { start (2.5, -2.5) goal meet segments 4 }
+agent c : uav { start (0, 2.5) goal meet segments 4 }
+distance(a.start, meet) >= 2
+minimize length(a, b, c)
+"""
+
+
+def test_three_uavs_meet_with_a_lower_distance_bound():
+    sol = solve_mission(compile_text(THREE), time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    meet = sol.points["meet"]
+    assert ((meet - [-2.5, -2.5]) ** 2).sum() ** 0.5 >= 2 - 1e-6
+
+
+def test_gurobi_on_a_small_mission():
+    from m3pdsl.backends import LicenseLimitError, SolverError
+
+    mission = compile_text(
+        BOX + "agent d : uav { start (0, -2.5) goal (0, 2.5) segments 3 }\nminimize length_l1(d)\n"
+    )
+    try:
+        sol = solve_mission(mission, backend="pyomo", solver="gurobi", time_limit=30)
+    except LicenseLimitError as err:
+        pytest.skip(f"Gurobi's size-limited license refuses this model: {err}")
+    except SolverError as err:
+        if "not installed" in str(err):
+            pytest.skip(f"gurobipy is not installed: {err}")
+        raise
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
