@@ -179,6 +179,35 @@ def cmd_solve(args) -> int:
     return EXIT_OK if sol.verified else EXIT_VERIFY_FAILED
 
 
+def cmd_export(args) -> int:
+    from m3pdsl.compiler.lower import LoweringError, lower
+
+    source, name = _read(args.file)
+    res = run_front_end(source, name)
+    if res.diagnostics:
+        print(render_all(res.diagnostics, source, name), file=sys.stderr)
+    if not res.ok:
+        return EXIT_MISSION_ERROR
+    try:
+        lowered = lower(res.mission)
+    except LoweringError as err:
+        print(f"m3p: {err}", file=sys.stderr)
+        return EXIT_SOLVER
+    if lowered.infeasible is not None:
+        print(f"m3p: nothing to export: {lowered.infeasible}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    out = Path(args.out)
+    if out.suffix.lower() == ".lp":
+        lowered.model.write_lp(out)
+    elif out.suffix.lower() == ".mps":
+        lowered.model.write_mps(out)
+    else:
+        raise _Usage(f"cannot tell the format of {out}: name it .lp or .mps")
+    stats = lowered.model.stats()
+    print(f"{out}: {stats.num_vars} variables ({stats.num_binary} binary), {stats.num_rows} rows")
+    return EXIT_OK
+
+
 def cmd_solvers(args) -> int:
     from m3pdsl.backends import solver_table
 
@@ -245,6 +274,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="OUT.png", help="write a picture of the plan")
     p.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
     p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("export", help="write a mission's MIP as an LP or MPS file")
+    p.add_argument("file", metavar="FILE", help="mission file (.m3p), or - for stdin")
+    p.add_argument(
+        "out", metavar="OUT", help="OUT.lp or OUT.mps (HiGHS, SCIP and Gurobi read both)"
+    )
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("solvers", help="list the solvers this machine has and what each can do")
     p.add_argument("--format", choices=("text", "json"), default="text")

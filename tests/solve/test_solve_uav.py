@@ -192,3 +192,29 @@ def test_gurobi_on_a_small_mission():
         raise
     assert sol.status.has_solution, sol.message
     assert sol.verified, sol.verdict.summary()
+
+
+@pytest.mark.parametrize("suffix", [".lp", ".mps"])
+def test_export_reads_back_in_highs_with_the_same_milp_optimum(tmp_path, suffix):
+    import highspy
+
+    mission = compile_text(
+        BOX + "agent d : uav { start (0, -2.5) goal (0, 2.5) segments 4 }\nminimize length_l1(d)\n"
+    )
+    out = tmp_path / f"m{suffix}"
+    proc = subprocess.run(
+        [sys.executable, "-m", "m3pdsl", "export", "-", str(out)],
+        input=BOX
+        + "agent d : uav { start (0, -2.5) goal (0, 2.5) segments 4 }\nminimize length_l1(d)\n",
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    assert h.readModel(str(out)) == highspy.HighsStatus.kOk
+    h.run()
+    direct = solve_mission(mission, time_limit=60)
+    assert h.getInfo().objective_function_value == pytest.approx(
+        direct.result.objective, rel=1e-6, abs=1e-6
+    )
