@@ -140,7 +140,7 @@ def lower(mission: ir.Mission) -> Lowered:
     for a in mission.agents:
         n = a.segments or default_segments(a)
         result.trajectories[a.name] = uav.add_trajectory(
-            model, a.name, n, regions, lower_b, upper_b, disc.big_m
+            model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
         )
 
     # shared points, couplings

@@ -156,3 +156,56 @@ def add_crossings(
         -1.0,
     )
     return X
+
+
+def add_hull_membership(
+    model: FlatModel,
+    name: str,
+    points: np.ndarray,
+    H: VarBlock,
+    regions: Sequence[Region],
+) -> VarBlock:
+    """Convex-hull ("perspective") membership: each point of group j is split over the regions,
+    `p = sum_r y_r` with `A_r y_r <= b_r H[j, r]`; a bounded region forces `y_r = 0` when
+    `H[j, r] = 0`. Tighter than big-M, with R copies of every point. Returns the copies Y,
+    shaped (groups, regions, points per group, dim)."""
+    groups, per, d = points.shape
+    R = len(regions)
+    Y = model.add_vars(f"{name}.Y", (groups, R, per, d))
+    # p - sum_r y_r = 0
+    g, k, i = np.meshgrid(np.arange(groups), np.arange(per), np.arange(d), indexing="ij")
+    g, k, i = g.reshape(-1), k.reshape(-1), i.reshape(-1)
+    n = g.size
+    rows = [np.arange(n)] + [np.arange(n)] * R
+    cols = [points[g, k, i]] + [Y.index[g, r, k, i] for r in range(R)]
+    vals = [np.ones(n)] + [-np.ones(n)] * R
+    add_triplets(
+        model,
+        f"{name}.split",
+        np.concatenate(rows),
+        np.concatenate(cols),
+        np.concatenate(vals),
+        n,
+        "==",
+        0.0,
+    )
+    # A_r y_r - b_r H[j, r] <= 0, one row per (group, region row, point)
+    A, b, which = stack_regions(regions)
+    m = len(b)
+    gg = np.repeat(np.arange(groups), per * m)
+    kk = np.tile(np.repeat(np.arange(per), m), groups)
+    ii = np.tile(np.arange(m), groups * per)
+    n_rows = gg.size
+    row_ids = np.arange(n_rows)
+    ycols = Y.index[gg, which[ii], kk]  # (rows, d)
+    add_triplets(
+        model,
+        f"{name}.member",
+        np.concatenate([np.repeat(row_ids, d), row_ids]),
+        np.concatenate([ycols.reshape(-1), H.index[gg, which[ii]]]),
+        np.concatenate([A[ii].reshape(-1), -b[ii]]),
+        n_rows,
+        "<=",
+        0.0,
+    )
+    return Y

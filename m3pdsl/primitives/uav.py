@@ -15,7 +15,13 @@ import numpy as np
 
 from m3pdsl.geometry.regions import Region
 from m3pdsl.model import FlatModel, VarBlock
-from m3pdsl.primitives.common import add_assignment, add_crossings, add_membership, add_triplets
+from m3pdsl.primitives.common import (
+    add_assignment,
+    add_crossings,
+    add_hull_membership,
+    add_membership,
+    add_triplets,
+)
 
 # rows of the continuity equalities: coefficients on (C[j, 0..3], C[j+1, 0..3])
 _CONTINUITY = {
@@ -54,8 +60,10 @@ def add_trajectory(
     lower,
     upper,
     big_m: float | None = None,
+    membership: str = "bigm",
 ) -> Trajectory:
-    """Control points, one region per segment, big-M membership and C0/C1/C2 continuity."""
+    """Control points, one region per segment, region membership (big-M, or the convex-hull
+    formulation with `membership="hull"`) and C0/C1/C2 continuity."""
     d = len(lower)
     lo = np.broadcast_to(np.asarray(lower, float), (segments, 4, d))
     hi = np.broadcast_to(np.asarray(upper, float), (segments, 4, d))
@@ -68,7 +76,10 @@ def add_trajectory(
     model.log_call("initialize_trajectory_problem")
     add_assignment(model, f"{name}.assign", H)
     model.log_call("add_segment_assignment_constraints")
-    add_membership(model, f"{name}.member", C.index, H, regions, lower, upper, big_m)
+    if membership == "hull":
+        add_hull_membership(model, f"{name}.member", C.index, H, regions)
+    else:
+        add_membership(model, f"{name}.member", C.index, H, regions, lower, upper, big_m)
     model.log_call("add_region_membership_constraints")
     if segments > 1:
         add_continuity(model, name, C)

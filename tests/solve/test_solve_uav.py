@@ -218,3 +218,14 @@ def test_export_reads_back_in_highs_with_the_same_milp_optimum(tmp_path, suffix)
     assert h.getInfo().objective_function_value == pytest.approx(
         direct.result.objective, rel=1e-6, abs=1e-6
     )
+
+
+def test_convex_hull_membership_gives_the_same_optimum():
+    from m3pdsl.compiler.printer import mission_to_text
+
+    base = mission_to_text(load_mission(TWO_BOXES))
+    bigm = solve_mission(compile_text(base + "discretize { membership bigm }\n"), time_limit=60)
+    hull = solve_mission(compile_text(base + "discretize { membership hull }\n"), time_limit=60)
+    assert bigm.verified and hull.verified
+    assert hull.result.objective == pytest.approx(bigm.result.objective, abs=1e-6)
+    assert hull.lowered.model.stats().num_vars > bigm.lowered.model.stats().num_vars
