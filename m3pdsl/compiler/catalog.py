@@ -145,9 +145,6 @@ REQUIRED_POINTS: dict[str, tuple[str, ...]] = {
     "gripper": ("base",),
 }
 
-QUANTITY_DOC = {
-    "contact": "the contact the arm's tip holds (the first selected contact)",
-}
 
 # Modalities that move through the workspace and so can take spatial instructions.
 STYLED = frozenset({"uav", "arm", "gripper"})
@@ -204,11 +201,3 @@ MEASURES: dict[str, tuple[frozenset[str], str, str]] = {
 
 SIDES_2D = ("left", "right", "above", "below")
 SIDES_3D = ("left", "right", "front", "back", "above", "below")
-OPPOSITE = {
-    "left": "right",
-    "right": "left",
-    "above": "below",
-    "below": "above",
-    "front": "back",
-    "back": "front",
-}

@@ -120,8 +120,3 @@ def distance_to_point(shape: ConvexShape, p) -> float:
     t = np.clip(np.einsum("ij,ij->i", x - v, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
     closest = v + t[:, None] * e
     return float(np.min(np.linalg.norm(closest - x, axis=1)))
-
-
-def farthest_distance(shape: ConvexShape, p) -> float:
-    """Largest distance from a point to the shape (attained at a vertex)."""
-    return float(np.max(np.linalg.norm(shape.vertices - np.asarray(p, float), axis=1)))

@@ -50,7 +50,6 @@ def test_overlap_and_distance():
     assert shapes.overlap_depth(a, shapes.polygon([(1.2, 0), (2, 0), (1.2, 2)])) < 0
     assert shapes.distance_to_point(a, (3, 1)) == pytest.approx(2.0)
     assert shapes.distance_to_point(a, (0.5, 0.5)) == 0.0
-    assert shapes.farthest_distance(a, (0, 0)) == pytest.approx(np.sqrt(2))
 
 
 OBSTACLES = [
