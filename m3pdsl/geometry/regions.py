@@ -99,6 +99,7 @@ def safe_regions(
     drake_obstacles = [_to_drake(o) for o in obstacles]
     options = IrisOptions()
     options.random_seed = rng_seed
+    options.require_sample_point_is_contained = True  # else a region may leave out its own seed
 
     rng = np.random.default_rng(rng_seed)
     random_seeds = rng.uniform(lower, upper, size=(samples, lower.size))

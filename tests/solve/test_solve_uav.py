@@ -229,3 +229,11 @@ def test_convex_hull_membership_gives_the_same_optimum():
     assert bigm.verified and hull.verified
     assert hull.result.objective == pytest.approx(bigm.result.objective, abs=1e-6)
     assert hull.lowered.model.stats().num_vars > bigm.lowered.model.stats().num_vars
+
+
+def test_a_start_close_to_two_boxes_lies_in_a_region():
+    """benchmarks/uav.py seed 0 mission m012: IRIS grew a region that left its own seed out."""
+    mission = load_mission(ROOT / "tests" / "missions" / "multi_uav_seed_in_region.m3p")
+    sol = solve_mission(mission, time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
