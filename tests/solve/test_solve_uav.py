@@ -19,7 +19,8 @@ TWO_BOXES = ROOT / "examples" / "uav_two_boxes.m3p"
 
 
 @pytest.mark.parametrize(
-    ("backend", "solver"), [("cvxpy", "highs"), ("pyomo", "highs"), ("cvxpy", "scip")]
+    ("backend", "solver"),
+    [("cvxpy", "highs"), ("pyomo", "highs"), ("cvxpy", "scip"), ("pyomo", "scip")],
 )
 def test_plain_uav_solves_and_verifies(backend, solver):
     sol = solve_mission(load_mission(TWO_BOXES), backend=backend, solver=solver, time_limit=60)
