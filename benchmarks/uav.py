@@ -1,6 +1,7 @@
 """Time the whole pipeline (parse, check, regions, compile, solve, verify) on seeded UAV missions.
 
     python benchmarks/uav.py [--count N] [--seed S] [--3d K] [--pairs cvxpy:highs,pyomo:highs]
+    python benchmarks/uav.py --pairs cvxpy:highs:bigm,cvxpy:highs:hull   # formulations side by side
                              [--time-limit S] [--json out.json] [--save-missions DIR]
 
 Missions come from `benchmarks/uav_missions.py` (built as IR, printed, parsed back; see there for
@@ -92,12 +93,20 @@ class Progress:
             print(file=sys.stderr)
 
 
-def run_one(gm: GeneratedMission, backend: str, solver: str, time_limit: float) -> dict:
-    """Parse the mission text, solve and verify it; never raises."""
+def run_one(
+    gm: GeneratedMission,
+    backend: str,
+    solver: str,
+    time_limit: float,
+    membership: str | None = None,
+) -> dict:
+    """Parse the mission text, solve and verify it; never raises. `membership` (bigm or hull)
+    appends a `discretize { membership ... }` block, so the formulation is part of the text."""
     row: dict = {"status": "exception", "verified": False, "message": "", "times_s": {}}
+    text = gm.text + (f"discretize {{ membership {membership} }}\n" if membership else "")
     t0 = time.perf_counter()
     try:
-        mission = compile_text(gm.text, gm.id)
+        mission = compile_text(text, gm.id)
         t1 = time.perf_counter()
         row["times_s"]["parse"] = t1 - t0
         sol = solve_mission(mission, backend=backend, solver=solver, time_limit=time_limit)
@@ -288,13 +297,18 @@ def print_failures(missions: list[GeneratedMission], runs: dict[str, dict[str, d
     return n
 
 
-def parse_pairs(text: str, ap: argparse.ArgumentParser) -> list[tuple[str, str]]:
+def parse_pairs(text: str, ap: argparse.ArgumentParser) -> list[tuple[str, str, str | None]]:
+    """BACKEND:SOLVER or BACKEND:SOLVER:MEMBERSHIP (bigm or hull) items, comma separated."""
     out = []
     for item in filter(None, (s.strip() for s in text.split(","))):
-        backend, sep, solver = item.partition(":")
-        if not sep or not backend or not solver:
-            ap.error(f"--pairs: `{item}` is not BACKEND:SOLVER (e.g. {DEFAULT_PAIRS})")
-        out.append((backend, solver))
+        parts = item.split(":")
+        if (
+            len(parts) not in (2, 3)
+            or not all(parts)
+            or (len(parts) == 3 and parts[2] not in ("bigm", "hull"))
+        ):
+            ap.error(f"--pairs: `{item}` is not BACKEND:SOLVER[:bigm|hull] (e.g. {DEFAULT_PAIRS})")
+        out.append((parts[0], parts[1], parts[2] if len(parts) == 3 else None))
     if not out:
         ap.error("--pairs: give at least one BACKEND:SOLVER")
     return out
@@ -324,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--time-limit must be positive")
     pairs = parse_pairs(args.pairs, ap)
     installed = {f"{b}:{s}" for b, s in installed_pairs()}
-    for b, s in pairs:
+    for b, s, _ in pairs:
         if f"{b}:{s}" not in installed:
             print(f"warning: {b}:{s} is not installed here; its runs will fail", file=sys.stderr)
 
@@ -343,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
 
     warmup = {}
     if not args.no_warmup:
-        for b, s in pairs:
+        for b, s, _ in {(b, s, None) for b, s, _ in pairs}:
             t = time.perf_counter()
             try:
                 solve_mission(compile_text(WARMUP_TEXT), backend=b, solver=s, time_limit=30)
@@ -351,13 +365,16 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"warning: warm-up on {b}:{s} failed: {err}", file=sys.stderr)
             warmup[f"{b}:{s}"] = time.perf_counter() - t
 
-    runs: dict[str, dict[str, dict]] = {f"{b}:{s}": {} for b, s in pairs}
+    def key_of(b: str, s: str, mem: str | None) -> str:
+        return f"{b}:{s}" + (f":{mem}" if mem else "")
+
+    runs: dict[str, dict[str, dict]] = {key_of(*p): {} for p in pairs}
     bar = Progress(len(missions) * len(pairs))
     t_run = time.perf_counter()
     for m in missions:
-        for b, s in pairs:
-            key = f"{b}:{s}"
-            r = run_one(m, b, s, args.time_limit)
+        for b, s, mem in pairs:
+            key = key_of(b, s, mem)
+            r = run_one(m, b, s, args.time_limit, mem)
             runs[key][m.id] = r
             bar.step(f"{m.id} {key} {r['status']} {r['times_s'].get('total', 0):.1f}s")
     bar.close()

@@ -286,11 +286,27 @@ def _finish(
     )
 
 
+INCUMBENT_TOL = 1e-5
+
+
 def _run(
     be: Backend, model: FlatModel, caps: SolverCapabilities, options: SolveOptions
 ) -> RawSolve:
     """One solver run; an 'infeasible or unbounded' answer is settled by a feasibility solve."""
     raw = be.solve_model(model, caps.solver, options)
+    if (
+        raw.x is not None
+        and raw.outcome in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT)
+        and model.violation(raw.x[: model.num_vars]).worst > INCUMBENT_TOL
+    ):
+        # a limit hit before any incumbent: some layers still hand back a point (CVXPY + HiGHS
+        # gave all zeros); it is not a solution
+        raw = dataclasses.replace(
+            raw,
+            x=None,
+            detail=(raw.detail + "; " if raw.detail else "")
+            + "the point returned at the limit violates the model: no solution",
+        )
     if raw.outcome is not Outcome.INFEASIBLE_OR_UNBOUNDED:
         return raw
     feas = be.solve_model(model.without_objective(), caps.solver, options)
