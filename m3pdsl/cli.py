@@ -131,6 +131,27 @@ def cmd_schema(args) -> int:
     return EXIT_OK
 
 
+def _quiet_highs_banner() -> None:
+    """HiGHS prints a copyright banner to the process's stdout the first time a solver object is
+    made; make that first one with stdout pointed at /dev/null, so `m3p solve` prints its own
+    report only."""
+    import os
+
+    try:
+        import highspy
+    except ImportError:
+        return
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 def cmd_solve(args) -> int:
     from m3pdsl.backends import SolverError, Status
     from m3pdsl.compiler.lower import LoweringError
@@ -142,6 +163,7 @@ def cmd_solve(args) -> int:
         print(render_all(res.diagnostics, source, name), file=sys.stderr)
     if not res.ok:
         return EXIT_MISSION_ERROR
+    _quiet_highs_banner()
     try:
         sol = solve_mission(res.mission, args.backend, args.solver, args.time_limit, args.gap)
     except (SolverError, LoweringError) as err:

@@ -238,3 +238,12 @@ def test_a_start_close_to_two_boxes_lies_in_a_region():
     sol = solve_mission(mission, time_limit=60)
     assert sol.status.has_solution, sol.message
     assert sol.verified, sol.verdict.summary()
+
+
+def test_cli_solve_stdout_is_the_report_only():
+    proc = subprocess.run(
+        [sys.executable, "-m", "m3pdsl", "solve", str(TWO_BOXES)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0
+    assert proc.stdout.splitlines()[0].startswith(f"{TWO_BOXES}: optimal")
+    assert "HiGHS" not in proc.stdout.splitlines()[0]
