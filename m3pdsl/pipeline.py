@@ -87,6 +87,8 @@ def solve_mission(
     t2 = time.perf_counter()
     times["solve"] = t2 - t1
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
+    if result.status is Status.INFEASIBLE:
+        out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"
     if result.x is None:
         return out
     out.paths = {n: result.value(tr.C) for n, tr in lowered.trajectories.items()}
@@ -94,3 +96,45 @@ def solve_mission(
     out.verdict = verify_uav(mission, out.paths, out.points)
     times["verify"] = time.perf_counter() - t2
     return out
+
+
+def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
+    """A reason for an infeasible MIP in the mission's terms: a fixed point in no safe region,
+    start and goal in regions no chain of overlaps joins, or else the instructions and segments."""
+    from m3pdsl.geometry.regions import components
+
+    regions = lowered.regions
+    comp = components(regions)
+    fixed: dict[str, list[float]] = {
+        p.name: p.position for p in mission.points if p.position is not None
+    }
+
+    def where(v) -> list[float] | None:
+        if isinstance(v, list):
+            return v
+        if isinstance(v, ir.Ref) and v.quantity is None:
+            return fixed.get(v.name)
+        return None
+
+    for a in mission.agents:
+        ends = {q: where(getattr(a, q, None)) for q in ("start", "goal")}
+        homes = {}
+        for q, p in ends.items():
+            if p is None:
+                continue
+            inside = {comp[i] for i, r in enumerate(regions) if r.contains(p)}
+            if not inside:
+                return (
+                    f"the {q} of `{a.name}` {tuple(round(x, 4) for x in p)} lies in no safe region; "
+                    "move it away from the obstacles or ask for more regions (`discretize { regions N }`)"
+                )
+            homes[q] = inside
+        if len(homes) == 2 and not homes["start"] & homes["goal"]:
+            return (
+                f"no chain of overlapping safe regions joins the start and goal of `{a.name}`: the free "
+                "space between them is cut off, or more regions are needed (`discretize { regions N }`)"
+            )
+    return (
+        "the regions, the spatial instructions and the segment counts cannot all be met; "
+        "give more `segments` or check that the instructions can be done in that order"
+    )

@@ -236,3 +236,31 @@ def ring_boxes(
             return f"no room to circle `{name}`: another obstacle blocks its {side} side"
         out.append(box_region(lo, hi, f"ring:{name}:{side}"))
     return tuple(out)
+
+
+def regions_overlap(a: Region, b: Region, margin: float = 1e-7) -> bool:
+    """Whether two regions share a point (with `margin` slack in every row): one small LP."""
+    from scipy.optimize import linprog
+
+    A = np.vstack([a.A, b.A])
+    rhs = np.concatenate([a.b, b.b]) - margin
+    res = linprog(np.zeros(a.dim), A_ub=A, b_ub=rhs, bounds=[(None, None)] * a.dim, method="highs")
+    return res.status == 0
+
+
+def components(regions: list[Region]) -> list[int]:
+    """Connected components of the overlap graph: the component index of every region."""
+    n = len(regions)
+    comp = list(range(n))
+
+    def find(i: int) -> int:
+        while comp[i] != i:
+            comp[i] = comp[comp[i]]
+            i = comp[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if find(i) != find(j) and regions_overlap(regions[i], regions[j]):
+                comp[find(i)] = find(j)
+    return [find(i) for i in range(n)]

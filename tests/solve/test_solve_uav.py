@@ -247,3 +247,19 @@ def test_cli_solve_stdout_is_the_report_only():
     assert proc.returncode == 0
     assert proc.stdout.splitlines()[0].startswith(f"{TWO_BOXES}: optimal")
     assert "HiGHS" not in proc.stdout.splitlines()[0]
+
+
+def test_infeasible_plans_say_why():
+    walled = compile_text(
+        "workspace [-3, 3] x [-3, 3]\nobstacle wall = box (-0.2, -3) .. (0.2, 3)\n"
+        "agent d : uav { start (-2, 0) goal (2, 0) segments 4 }\n"
+    )
+    sol = solve_mission(walled, time_limit=30)
+    assert sol.status is Status.INFEASIBLE
+    assert "no chain of overlapping safe regions joins the start and goal of `d`" in sol.message
+    short = compile_text(
+        BOX + "agent d : uav { start (-2.5, -2.5) goal (2.5, 2.5) segments 3 circle box1 ccw }\n"
+    )
+    sol = solve_mission(short, time_limit=30)
+    assert sol.status is Status.INFEASIBLE
+    assert "give more `segments`" in sol.message
