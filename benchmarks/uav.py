@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from frontend import percentile  # noqa: E402
 from uav_missions import GeneratedMission, generate_missions  # noqa: E402
 
 from m3pdsl.backends import installed_pairs  # noqa: E402
@@ -48,17 +49,6 @@ WARMUP_TEXT = """workspace [-3, 3] x [-3, 3]
 obstacle b = box (-0.5, -0.5) .. (0.5, 0.5)
 agent d : uav { start (-2, -2) goal (2, 2) }
 """
-
-
-def percentile(values: list[float], q: float) -> float:
-    """Linear-interpolation percentile (q in [0, 100]) of a non-empty list."""
-    xs = sorted(values)
-    if len(xs) == 1:
-        return xs[0]
-    k = (len(xs) - 1) * q / 100
-    lo = int(k)
-    hi = min(lo + 1, len(xs) - 1)
-    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
 
 
 class Progress:

@@ -152,16 +152,22 @@ def _quiet_highs_banner() -> None:
         os.close(devnull)
 
 
+def _checked(path: str):
+    """Read and check a mission, printing its diagnostics; (result, name), result None on errors."""
+    source, name = _read(path)
+    res = run_front_end(source, name)
+    if res.diagnostics:
+        print(render_all(res.diagnostics, source, name), file=sys.stderr)
+    return (res if res.ok else None), name
+
+
 def cmd_solve(args) -> int:
     from m3pdsl.backends import SolverError, Status
     from m3pdsl.compiler.lower import LoweringError
     from m3pdsl.pipeline import solve_mission
 
-    source, name = _read(args.file)
-    res = run_front_end(source, name)
-    if res.diagnostics:
-        print(render_all(res.diagnostics, source, name), file=sys.stderr)
-    if not res.ok:
+    res, name = _checked(args.file)
+    if res is None:
         return EXIT_MISSION_ERROR
     _quiet_highs_banner()
     try:
@@ -204,11 +210,8 @@ def cmd_solve(args) -> int:
 def cmd_export(args) -> int:
     from m3pdsl.compiler.lower import LoweringError, lower
 
-    source, name = _read(args.file)
-    res = run_front_end(source, name)
-    if res.diagnostics:
-        print(render_all(res.diagnostics, source, name), file=sys.stderr)
-    if not res.ok:
+    res, _ = _checked(args.file)
+    if res is None:
         return EXIT_MISSION_ERROR
     try:
         lowered = lower(res.mission)
