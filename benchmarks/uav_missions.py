@@ -13,7 +13,9 @@ The shapes follow the brief of the benchmark:
   with several UAVs about half the missions send every UAV to a shared free point `meet`;
 * 0 to 3 spatial styles (`pass left/right/above/below of NAME`; `front/back` too in 3D), each on
   an obstacle that lies roughly between the UAV's start and goal across the side's ray, sometimes
-  two of them joined by `then` in the order the straight line meets them;
+  two of them joined by `then` in the order the straight line meets them; about `CIRCLE_SHARE`
+  of them `circle NAME` (once, in a drawn direction or either way) on an obstacle with room for
+  the ring around it;
 * `segments` left to the compiler.
 """
 
@@ -27,7 +29,7 @@ from m3pdsl.compiler import compile_text
 from m3pdsl.compiler.printer import mission_to_text
 from m3pdsl.diagnostics import MissionError
 from m3pdsl.geometry import shapes
-from m3pdsl.geometry.regions import side_boxes
+from m3pdsl.geometry.regions import ring_boxes, side_boxes
 from m3pdsl.ir import models as ir
 
 HALF = 3.0
@@ -42,6 +44,7 @@ SIDE_WIDTH = 0.2  # the compiler's default side box width (m3pdsl.compiler.lower
 NEAR = 1.0  # how far beside an obstacle the straight start-goal line may cross its ray
 THEN_SHARE = 0.35
 MEET_SHARE = 0.5
+CIRCLE_SHARE = 0.2
 MAX_ATTEMPTS = 50
 
 
@@ -230,9 +233,14 @@ def _draw(rng: np.random.Generator, dim: int) -> tuple[ir.Mission, dict] | None:
             pick = [cands[0]]
             if want - n_styles >= 2 and len(cands) >= 2 and rng.random() < THEN_SHARE:
                 pick = sorted(cands[:2], key=lambda c: c[2])
-            seq = [
-                ir.Style(kind="pass", obstacle=names[k], side=ir.Side(side)) for k, side, _ in pick
-            ]
+            seq = []
+            for k, side, _ in pick:
+                ring = ring_boxes(shapes_list[k], names[k], ws_lo, ws_hi, SIDE_WIDTH, shapes_list)
+                if rng.random() < CIRCLE_SHARE and not isinstance(ring, str):
+                    turn = [None, "cw", "ccw"][int(rng.integers(3))]
+                    seq.append(ir.Style(kind="circle", obstacle=names[k], direction=turn))
+                else:
+                    seq.append(ir.Style(kind="pass", obstacle=names[k], side=ir.Side(side)))
             instructions[i].append(ir.Instruction(sequence=seq))
             used.update((i, k) for k, _, _ in pick)
             n_styles += len(pick)

@@ -13,7 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from m3pdsl.geometry import shapes
-from m3pdsl.geometry.regions import Region, ring_boxes, safe_regions, side_boxes
+from m3pdsl.geometry.regions import (
+    Region,
+    ring_boxes,
+    safe_regions,
+    side_boxes,
+    split_quadrants,
+    turning_centre,
+)
 from m3pdsl.ir import models as ir
 from m3pdsl.model import FlatModel, VarBlock
 from m3pdsl.primitives import uav
@@ -130,6 +137,21 @@ def lower(mission: ir.Mission) -> Lowered:
                 regions.extend(boxes)
     if style_regions:
         model.log_call("augment_iris_regions")
+    # cut the regions at the axes of every circled obstacle, so ray crossings become transitions
+    origin = np.arange(len(regions))
+    quadrants: dict[str, np.ndarray] = {}
+    for key in style_regions:
+        if key[0] != "circle" or key[1] in quadrants:
+            continue
+        cut = split_quadrants(regions, turning_centre(obstacles[key[1]]))
+        regions = cut.regions
+        origin = origin[cut.parent]
+        quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
+        quadrants[key[1]] = cut.quadrant
+    pieces = {
+        key: tuple(np.flatnonzero(np.isin(origin, [i])) for i in idx)
+        for key, idx in style_regions.items()
+    }
     region_time = time.perf_counter() - t0
     result = Lowered(model, regions, region_time_s=region_time)
     if reason is not None:
@@ -237,14 +259,18 @@ def lower(mission: ir.Mission) -> Lowered:
         for i, ins in enumerate(a.instructions):
             events = []
             for j, s in enumerate(ins.sequence):
-                idx = style_regions[(s.kind, s.obstacle, s.side.value if s.side else None)]
+                idx = pieces[(s.kind, s.obstacle, s.side.value if s.side else None)]
                 name = f"{a.name}.style{i}.{j}"
                 if s.kind == "pass":
                     events.append(
                         uav.add_pass(model, name, traj, idx[0], (idx[1], idx[2]), s.times)
                     )
                 else:
-                    events.append(uav.add_circle(model, name, traj, idx, s.times, s.direction))
+                    events.append(
+                        uav.add_circle(
+                            model, name, traj, quadrants[s.obstacle], s.times, s.direction
+                        )
+                    )
             for j in range(1, len(events)):
                 uav.add_order(model, f"{a.name}.style{i}.order{j}", events[j - 1], events[j])
 

@@ -249,7 +249,9 @@ def regions_overlap(a: Region, b: Region, margin: float = 1e-7) -> bool:
 
 
 def components(regions: list[Region]) -> list[int]:
-    """Connected components of the overlap graph: the component index of every region."""
+    """Connected components of the graph of regions that share a point (touching counts: a curve
+    can pass from one to the other at a common boundary point, as it does between the pieces
+    `split_quadrants` cuts): the component index of every region."""
     n = len(regions)
     comp = list(range(n))
 
@@ -261,6 +263,59 @@ def components(regions: list[Region]) -> list[int]:
 
     for i in range(n):
         for j in range(i + 1, n):
-            if find(i) != find(j) and regions_overlap(regions[i], regions[j]):
+            if find(i) != find(j) and regions_overlap(regions[i], regions[j], margin=-1e-9):
                 comp[find(i)] = find(j)
     return [find(i) for i in range(n)]
+
+
+def turning_centre(obstacle: ConvexShape) -> np.ndarray:
+    """The point in the xy-plane that `circle` turns around: the mean of the obstacle's vertices.
+    The formulation's quadrants and the verifier's winding angle both use it."""
+    return np.asarray(obstacle.vertices, float).mean(axis=0)[:2]
+
+
+@dataclass(frozen=True)
+class Quadrants:
+    """Regions cut so that each lies in one closed quadrant around `centre` (xy-plane).
+
+    `quadrant[i]` is the quadrant of region i (0: x >= cx, y >= cy; then counter-clockwise);
+    `parent[i]` the index, in the list before the cut, of the region it was cut from.
+    """
+
+    regions: list[Region]
+    quadrant: np.ndarray
+    parent: np.ndarray
+    centre: np.ndarray
+
+
+_QUADRANT_SIGNS = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
+
+
+def split_quadrants(regions: list[Region], centre, min_radius: float = 1e-6) -> Quadrants:
+    """Cut every region that straddles the lines x = cx or y = cy through `centre` into its
+    full-dimensional quadrant pieces. A curve that stays in its segments' regions can then only
+    cross one of the four rays from the centre where one segment's region is in one quadrant and
+    the next segment's in the neighbouring one: crossings of the rays become region transitions,
+    which is what makes `circle` count turns exactly."""
+    c = np.asarray(centre, float)[:2]
+    out: list[Region] = []
+    quadrant: list[int] = []
+    parent: list[int] = []
+    for i, r in enumerate(regions):
+        pieces = []
+        for q, (sx, sy) in enumerate(_QUADRANT_SIGNS):
+            cut = np.zeros((2, r.dim))
+            cut[0, 0], cut[1, 1] = -sx, -sy
+            piece = Region(
+                np.vstack([r.A, cut]), np.concatenate([r.b, [-sx * c[0], -sy * c[1]]]), r.label
+            )
+            if piece.chebyshev_center()[1] > min_radius:
+                pieces.append((q, piece))
+        if len(pieces) == 1:
+            pieces = [(pieces[0][0], r)]
+        for q, piece in pieces:
+            label = r.label if len(pieces) == 1 else f"{r.label}|q{q}"
+            out.append(Region(piece.A, piece.b, label))
+            quadrant.append(q)
+            parent.append(i)
+    return Quadrants(out, np.asarray(quadrant, np.int64), np.asarray(parent, np.int64), c)

@@ -109,52 +109,52 @@ def add_fixed(model: FlatModel, name: str, cols: np.ndarray, value) -> None:
 
 
 def add_crossings(
-    model: FlatModel, name: str, H: VarBlock, pairs: Sequence[tuple[int, int]]
+    model: FlatModel,
+    name: str,
+    H: VarBlock,
+    pairs: Sequence[tuple[int | Sequence[int], int | Sequence[int]]],
 ) -> VarBlock:
-    """Crossing indicators X[a, e] = H[a, p] * H[a+1, q] for each pair e = (p, q), linearised
-    (the paper's `X <= H_p,a`, `X <= H_q,a+1`, `X >= H_p,a + H_q,a+1 - 1`). Returns X, shape
+    """Crossing indicators X[a, e] = h_P(a) * h_Q(a+1) for each pair e = (P, Q) of region sets,
+    where h_P(a) = sum_{p in P} H[a, p] is 1 when segment a lies in a region of P. Linearised as
+    the paper's `X <= H_p,a`, `X <= H_q,a+1`, `X >= H_p,a + H_q,a+1 - 1`, which is exact because
+    each segment has exactly one region. A set may be a single region index. Returns X, shape
     (segments - 1, pairs)."""
     n = H.shape[0] - 1
     P = len(pairs)
     X = model.add_vars(name, (n, P), lb=0.0, ub=1.0)
-    a = np.repeat(np.arange(n), P)
-    e = np.tile(np.arange(P), n)
-    p = np.array([pq[0] for pq in pairs])[e]
-    q = np.array([pq[1] for pq in pairs])[e]
-    x = X.index[a, e]
-    hp, hq = H.index[a, p], H.index[a + 1, q]
-    m = a.size
-    r = np.arange(m)
-    add_triplets(
-        model,
-        f"{name}.le_from",
-        np.r_[r, r],
-        np.r_[x, hp],
-        np.r_[np.ones(m), -np.ones(m)],
-        m,
-        "<=",
-        0.0,
-    )
-    add_triplets(
-        model,
-        f"{name}.le_to",
-        np.r_[r, r],
-        np.r_[x, hq],
-        np.r_[np.ones(m), -np.ones(m)],
-        m,
-        "<=",
-        0.0,
-    )
-    add_triplets(
-        model,
-        f"{name}.ge_both",
-        np.r_[r, r, r],
-        np.r_[x, hp, hq],
-        np.r_[np.ones(m), -np.ones(m), -np.ones(m)],
-        m,
-        ">=",
-        -1.0,
-    )
+    sets = [
+        (np.atleast_1d(np.asarray(p, np.int64)), np.atleast_1d(np.asarray(q, np.int64)))
+        for p, q in pairs
+    ]
+    le_from, le_to, ge_both = ([], [], []), ([], [], []), ([], [], [])
+    row = 0
+    for e, (ps, qs) in enumerate(sets):
+        for a in range(n):
+            x = X.index[a, e]
+            hp, hq = H.index[a, ps], H.index[a + 1, qs]
+            for (rows, cols, vals), hcols in ((le_from, hp), (le_to, hq)):
+                rows.append(np.full(1 + hcols.size, row))
+                cols.append(np.r_[x, hcols])
+                vals.append(np.r_[1.0, -np.ones(hcols.size)])
+            ge_both[0].append(np.full(1 + hp.size + hq.size, row))
+            ge_both[1].append(np.r_[x, hp, hq])
+            ge_both[2].append(np.r_[1.0, -np.ones(hp.size + hq.size)])
+            row += 1
+    for suffix, (rows, cols, vals), sense, rhs in (
+        ("le_from", le_from, "<=", 0.0),
+        ("le_to", le_to, "<=", 0.0),
+        ("ge_both", ge_both, ">=", -1.0),
+    ):
+        add_triplets(
+            model,
+            f"{name}.{suffix}",
+            np.concatenate(rows),
+            np.concatenate(cols),
+            np.concatenate(vals),
+            row,
+            sense,
+            rhs,
+        )
     return X
 
 

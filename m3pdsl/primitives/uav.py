@@ -195,17 +195,25 @@ def add_length(
 @dataclass(frozen=True)
 class StyleEvents:
     """Crossing indicator columns of one style: `starts` (entering) and `ends` (completing), each
-    shaped (segments - 1, k) so `order` can compare when they happen."""
+    shaped (segments - 1, k) so `order` can compare when they happen; `max_starts` bounds how
+    many start events there can be (None: as many as there are columns)."""
 
     starts: np.ndarray
     ends: np.ndarray
     times: int
+    max_starts: int | None = None
 
 
 def add_pass(
-    model: FlatModel, name: str, traj: Trajectory, main: int, ends: tuple[int, int], times: int
+    model: FlatModel,
+    name: str,
+    traj: Trajectory,
+    main: Sequence[int],
+    ends: tuple[Sequence[int], Sequence[int]],
+    times: int,
 ) -> StyleEvents:
-    """Pass through the side box `main` between its end boxes, `times` times (either way)."""
+    """Pass through the side box `main` between its end boxes, `times` times (either way). Each
+    box is given as the set of region indices it became (a cut may split a box into pieces)."""
     e0, e1 = ends
     pairs = [(e0, main), (e1, main), (main, e0), (main, e1)]
     X = add_crossings(model, f"{name}.X", traj.H, pairs)
@@ -223,71 +231,109 @@ def add_pass(
             model, f"{name}.count{k}", np.zeros(cols.size, np.int64), cols, vals, 1, sense, rhs
         )
     model.log_call("add_spatial_relation_constraints")
-    return StyleEvents(X.index[:, [0, 1]], X.index[:, [2, 3]], times)
+    return StyleEvents(X.index[:, [0, 1]], X.index[:, [2, 3]], times, times)
 
 
 def add_circle(
     model: FlatModel,
     name: str,
     traj: Trajectory,
-    ring: Sequence[int],
+    quadrant: np.ndarray,
     times: int,
     direction: str | None,
 ) -> StyleEvents:
-    """Go round the ring of four boxes (below, right, above, left) `times` times."""
-    below, right, above, left = ring
-    ccw = [(below, right), (right, above), (above, left), (left, below)]
-    cw = [(q, p) for p, q in ccw]
+    """Wind `times` times around a centre, given the quadrant (0..3, counter-clockwise) of every
+    region after `geometry.regions.split_quadrants` cut them at the centre's axes.
+
+    The four rays from the centre (along +x, +y, -x, -y) separate neighbouring quadrants, so a
+    crossing of ray j is a transition between quadrant j-1 and quadrant j. The net number of
+    counter-clockwise crossings of every ray must be at least `times` (or at most -`times` for
+    `cw`; with no direction a binary picks one). Four rays a quarter turn apart, each crossed
+    net `times` times, force the swept angle above 2 pi times - pi / 2, which is what the
+    verifier asks. A jump to the opposite quadrant (only possible over or under the obstacle in
+    3D) is forbidden, as its turning direction is undefined.
+    """
+    quadrant = np.asarray(quadrant)
+    Q = [np.flatnonzero(quadrant == q) for q in range(4)]
+    ccw = [(Q[(j - 1) % 4], Q[j]) for j in range(4)]
+    cw = [(Q[j], Q[(j - 1) % 4]) for j in range(4)]
     X = add_crossings(model, f"{name}.X", traj.H, ccw + cw)
-    if direction is None:
-        delta = model.add_vars(f"{name}.ccw", (), kind="binary")
-    for k in range(8):
-        cols = X.index[:, k]
-        want_ccw = k < 4
-        if direction is not None:
-            if (direction == "ccw") != want_ccw:
-                continue
-            add_triplets(
-                model,
-                f"{name}.turn{k}",
-                np.zeros(cols.size, np.int64),
-                cols,
-                np.ones(cols.size),
-                1,
-                "==",
-                times,
-            )
+    n = X.shape[0]
+    H = traj.H.index
+    diag_rows, diag_cols = [], []
+    r = 0
+    for q in range(4):
+        opp = Q[(q + 2) % 4]
+        if Q[q].size == 0 or opp.size == 0:
             continue
-        # sum X = times * delta (ccw) or times * (1 - delta) (cw)
-        dcol = delta.index.reshape(-1)
-        coef = -times if want_ccw else times
-        rhs = 0.0 if want_ccw else times
+        for a in range(n):
+            cols = np.r_[H[a, Q[q]], H[a + 1, opp]]
+            diag_rows.append(np.full(cols.size, r))
+            diag_cols.append(cols)
+            r += 1
+    if r:
+        cols = np.concatenate(diag_cols)
         add_triplets(
             model,
-            f"{name}.turn{k}",
-            np.zeros(cols.size + 1, np.int64),
-            np.r_[cols, dcol],
-            np.r_[np.ones(cols.size), coef],
+            f"{name}.no_jump",
+            np.concatenate(diag_rows),
+            cols,
+            np.ones(cols.size),
+            r,
+            "<=",
             1,
-            "==",
-            rhs,
         )
+    if direction is None:
+        delta = model.add_vars(f"{name}.ccw", (), kind="binary").index.reshape(-1)
+    for j in range(4):
+        c_ccw, c_cw = X.index[:, j], X.index[:, 4 + j]
+        cols = np.r_[c_ccw, c_cw]
+        vals = np.r_[np.ones(n), -np.ones(n)]
+        rows = np.zeros(2 * n, np.int64)
+        if direction == "ccw":
+            add_triplets(model, f"{name}.net{j}", rows, cols, vals, 1, ">=", times)
+        elif direction == "cw":
+            add_triplets(model, f"{name}.net{j}", rows, cols, vals, 1, "<=", -times)
+        else:
+            # net >= times when delta = 1, net <= -times when delta = 0 (|net| <= n always)
+            big = n + times
+            add_triplets(
+                model,
+                f"{name}.net{j}.ccw",
+                np.r_[rows, 0],
+                np.r_[cols, delta],
+                np.r_[vals, -big],
+                1,
+                ">=",
+                times - big,
+            )
+            add_triplets(
+                model,
+                f"{name}.net{j}.cw",
+                np.r_[rows, 0],
+                np.r_[cols, delta],
+                np.r_[vals, -big],
+                1,
+                "<=",
+                -times,
+            )
     model.log_call("add_spatial_relation_constraints")
-    return StyleEvents(X.index, X.index, times)
+    return StyleEvents(X.index, X.index, times, None)
 
 
 def add_order(model: FlatModel, name: str, first: StyleEvents, then: StyleEvents) -> None:
     """Every completing event of `first` comes before every starting event of `then`:
-    ends_first[a] + (1/K) sum_{b < a} starts_then[b] <= 1 for each a."""
+    ends_first[a] + (1/K) sum_{b <= a} starts_then[b] <= 1 for each a, K an upper bound on the
+    number of start events counted."""
     n = first.ends.shape[0]
-    K = max(1, then.times)
     rows, cols, vals = [], [], []
     for a in range(n):
         e = first.ends[a]
         s = then.starts[: a + 1].reshape(-1)  # transitions at or before a
+        K = s.size if then.max_starts is None else max(1, min(s.size, then.max_starts))
         rows += [np.full(e.size + s.size, a)]
         cols += [np.r_[e, s]]
-        vals += [np.r_[np.ones(e.size), np.full(s.size, 1.0 / (K * 4))]]
+        vals += [np.r_[np.ones(e.size), np.full(s.size, 1.0 / K)]]
     add_triplets(
         model, name, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n, "<=", 1.0
     )

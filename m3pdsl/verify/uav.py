@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from m3pdsl.geometry import shapes
+from m3pdsl.geometry.regions import turning_centre
 from m3pdsl.ir import models as ir
 from m3pdsl.verify.verdict import Check, Verdict
 
@@ -397,7 +398,7 @@ def _pass_3d(name, pts, shape, st: ir.Style, ws, n, s, tol) -> tuple[Check, floa
 
 
 def _circle(name, pts, shape, st: ir.Style, n, s) -> tuple[Check, float | None]:
-    c = shape.vertices.mean(axis=0)[:2]
+    c = turning_centre(shape)
     q = pts[:, :2] - c
     theta = np.arctan2(q[:, 1], q[:, 0])
     step = (np.diff(theta) + np.pi) % (2 * np.pi) - np.pi

@@ -91,3 +91,31 @@ def test_safe_regions_cover_free_space():
     free = [p for p in pts if not any(o.contains(p) for o in OBSTACLES)]
     covered = np.mean([any(r.contains(p) for r in regions) for p in free])
     assert covered > 0.9
+
+
+def test_split_quadrants_puts_every_piece_in_one_closed_quadrant():
+    from m3pdsl.geometry.regions import box_region, split_quadrants
+
+    regions = [
+        box_region([-2, -2], [2, -1], "below"),  # straddles x = 0: two pieces
+        box_region([1, 1], [2, 2], "corner"),  # inside quadrant 0: unchanged
+        box_region([-2, -2], [-1, 2], "left"),  # straddles y = 0
+    ]
+    cut = split_quadrants(regions, [0.0, 0.0])
+    assert [r.label for r in cut.regions] == [
+        "below|q2",
+        "below|q3",
+        "corner",
+        "left|q1",
+        "left|q2",
+    ]
+    assert cut.quadrant.tolist() == [2, 3, 0, 1, 2]
+    assert cut.parent.tolist() == [0, 0, 1, 2, 2]
+    signs = {0: (1, 1), 1: (-1, 1), 2: (-1, -1), 3: (1, -1)}
+    pts = np.random.default_rng(0).uniform(-2, 2, size=(400, 2))
+    for r, q in zip(cut.regions, cut.quadrant, strict=True):
+        assert r.chebyshev_center()[1] > 0
+        sx, sy = signs[int(q)]
+        inside = pts[[r.contains(p) for p in pts]]
+        assert len(inside) > 0
+        assert np.all(sx * inside[:, 0] >= -1e-9) and np.all(sy * inside[:, 1] >= -1e-9)

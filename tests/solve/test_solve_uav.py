@@ -141,6 +141,23 @@ def test_spatial_styles_solve_and_verify(style, start, goal, backend, solver):
     assert sol.verified, sol.verdict.summary()
 
 
+@pytest.mark.parametrize("direction", ["ccw", "cw", ""])
+def test_circle_counts_net_turns_in_every_direction(direction):
+    """Crossings of four rays from the centre, counted net, force a whole turn: a plan that
+    winds back, or starts its count on a corner where ring boxes overlap, cannot pass."""
+    text = BOX + (
+        "agent d : uav { start (-2.5, -2.5) goal (2.5, 2.5) segments 11 "
+        f"circle box1 {direction} }}\nsatisfy\n"
+    )
+    sol = solve_mission(compile_text(text), time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    (check,) = [c for c in sol.verdict.checks if c.name == "circle"]
+    if direction:
+        assert (check.value > 0) == (direction == "ccw")
+    assert abs(check.value) >= 2 * 3.14159 - 3.14159 / 2
+
+
 def test_the_wrong_side_fails_verification():
     """A plan for `pass left` checked against `pass right`: the verifier reads the geometry."""
     left = compile_text(
