@@ -194,6 +194,7 @@ def cmd_solve(args) -> int:
             regions=sol.lowered.regions if sol.lowered is not None else None,
             uav_paths=sol.paths or None,
             points=sol.points or None,
+            **_plan_pictures(sol),
             title=f"{Path(name).stem}: {sol.status.value}",
             out=args.plot,
         )
@@ -205,6 +206,27 @@ def cmd_solve(args) -> int:
     if not sol.status.has_solution:
         return EXIT_SOLVER
     return EXIT_OK if sol.verified else EXIT_VERIFY_FAILED
+
+
+def _plan_pictures(sol) -> dict:
+    """The non-UAV parts of a solved plan in the shapes `plot_mission` draws."""
+    plan = sol.plan
+    if plan is None:
+        return {}
+    return {
+        "arm_chains": {n: a.pivots for n, a in plan.arms.items()} or None,
+        "footsteps": {
+            n: [(tuple(p), "L" if i % 2 == 0 else "R") for i, p in enumerate(w.steps)]
+            for n, w in plan.walks.items()
+        }
+        or None,
+        "contacts": {
+            n: [(tuple(p), tuple(v)) for p, v in zip(g.contacts, g.normals, strict=True)]
+            for n, g in plan.grasps.items()
+            if g.normals is not None
+        }
+        or None,
+    }
 
 
 def cmd_export(args) -> int:

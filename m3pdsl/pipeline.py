@@ -11,9 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from m3pdsl.backends import SolveResult, Status, solve
-from m3pdsl.compiler.lower import Lowered, lower
+from m3pdsl.compiler.lower import Lowered, LoweringError, lower
 from m3pdsl.ir import models as ir
-from m3pdsl.verify import Verdict, verify_uav
+from m3pdsl.verify import Verdict
+from m3pdsl.verify.biped import active_steps
+from m3pdsl.verify.mission import ArmPlan, GraspPlan, Plan, WalkPlan, verify_mission
 
 DEFAULT_BACKEND = "cvxpy"
 DEFAULT_SOLVER = "highs"
@@ -29,6 +31,7 @@ class MissionSolution:
     points: dict[str, np.ndarray] = field(default_factory=dict)
     verdict: Verdict | None = None
     times: dict[str, float] = field(default_factory=dict)
+    plan: Plan | None = None
 
     @property
     def verified(self) -> bool:
@@ -49,6 +52,15 @@ class MissionSolution:
             "verdict": None if self.verdict is None else self.verdict.to_json(),
             "paths": {k: v.tolist() for k, v in self.paths.items()},
             "points": {k: v.tolist() for k, v in self.points.items()},
+            "arms": {}
+            if self.plan is None
+            else {k: a.pivots.tolist() for k, a in self.plan.arms.items()},
+            "footsteps": {}
+            if self.plan is None
+            else {k: w.steps.tolist() for k, w in self.plan.walks.items()},
+            "contacts": {}
+            if self.plan is None
+            else {k: g.contacts.tolist() for k, g in self.plan.grasps.items()},
             "call_log": [] if self.lowered is None else list(self.lowered.model.call_log),
             "model": None if self.lowered is None else self.lowered.model.stats().as_dict(),
         }
@@ -93,7 +105,25 @@ def solve_mission(
         return out
     out.paths = {n: result.value(tr.C) for n, tr in lowered.trajectories.items()}
     out.points = {n: result.value(P) for n, P in lowered.points.items()}
-    out.verdict = verify_uav(mission, out.paths, out.points)
+    plan = Plan(paths=out.paths, points=out.points)
+    for n, chain in lowered.chains.items():
+        owner = lowered.holding.get(n)
+        holds = None if owner is None else lowered.grasps[owner].object
+        plan.arms[n] = ArmPlan(result.value(chain.P), chain.facets, holds)
+    for n, walk in lowered.walks.items():
+        fs = walk.steps
+        plan.walks[n] = WalkPlan(
+            active_steps(result, fs), fs.step_length, fs.e_lat, fs.min_separation, fs.stance_width
+        )
+    for n, g in lowered.grasps.items():
+        picked = np.argmax(result.value(g.selection.F), axis=1)
+        first = int(np.argmax(result.value(g.held.h)))  # the held contact goes first
+        order = [first] + [j for j in range(len(picked)) if j != first]
+        plan.grasps[n] = GraspPlan(
+            result.value(g.selection.X)[order], g.candidates.normals[picked[order]]
+        )
+    out.plan = plan
+    out.verdict = verify_mission(mission, plan)
     times["verify"] = time.perf_counter() - t2
     return out
 
@@ -134,7 +164,105 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
                 f"no chain of overlapping safe regions joins the start and goal of `{a.name}`: the free "
                 "space between them is cut off, or more regions are needed (`discretize { regions N }`)"
             )
+    if len(mission.agents) > 1 or any(a.modality != "uav" for a in mission.agents):
+        alone = _agent_alone(mission)
+        if alone is not None:
+            return alone
+    if len(mission.agents) > 1:
+        links = [f"`{c.lhs} = {c.rhs}`" for c in mission.couplings]
+        links += [
+            f"`{a.name}.{q} = {getattr(a, q)}`"
+            for a in mission.agents
+            for q in ("start", "goal", "base", "target", "left", "right")
+            if isinstance(getattr(a, q, None), ir.Ref)
+        ]
+        links += [f"`distance({d.a}, {d.b}) {d.sense} {d.bound:g}`" for d in mission.distances]
+        if links:
+            return (
+                "each agent can do its part alone, but not all together: the couplings "
+                + ", ".join(links)
+                + " cannot all hold; loosen one of them (free a shared point, move a fixed one)"
+            )
     return (
         "the regions, the spatial instructions and the segment counts cannot all be met; "
         "give more `segments` or check that the instructions can be done in that order"
     )
+
+
+_PROBE_TIME_S = 10.0
+
+
+def _agent_alone(mission: ir.Mission) -> str | None:
+    """Solve each agent on its own (its fixed points kept, couplings to others dropped, no
+    objective); the first one that is infeasible even alone is the reason, in its own terms."""
+    for a in mission.agents:
+        if isinstance(a, ir.GripperAgent | ir.FingersAgent):
+            hand = ir.FingersAgent(
+                name=a.name,
+                object=a.object,
+                count=a.count or 2,
+                friction=a.friction,
+                resolution=a.resolution,
+            )
+            if _infeasible_alone(mission, hand):
+                return (
+                    f"no {hand.count} contacts on `{a.object}` hold it in force closure with "
+                    f"friction {a.friction:g} (among the candidates sampled on its boundary): "
+                    "give more contacts (`count`), a higher `friction` or a finer `resolution`"
+                )
+        if isinstance(a, ir.UavAgent) and len(mission.agents) == 1:
+            continue
+        if _infeasible_alone(mission, a):
+            if isinstance(a, ir.BipedAgent):
+                return (
+                    f"the biped `{a.name}` cannot walk from its feet to its goal in its steps "
+                    "between the obstacles, even alone: give more `steps` or a longer "
+                    "`step_length`"
+                )
+            if isinstance(a, ir.ArmAgent | ir.GripperAgent):
+                plain = a.model_copy(update={"instructions": []})
+                if a.instructions and not _infeasible_alone(mission, plain):
+                    said = ", ".join(
+                        f"`pass {s.side.value} of {s.obstacle}`"
+                        for ins in a.instructions
+                        for s in ins.sequence
+                    )
+                    return (
+                        f"the {a.modality} `{a.name}` reaches its target, but not with {said}: "
+                        "its links cannot lie on that side while the tip is at the target "
+                        "(move the target, or drop the instruction)"
+                    )
+                return (
+                    f"the {a.modality} `{a.name}` cannot reach its target with its links clear of "
+                    "the obstacles (with the room its relaxed joint angles need), even alone: "
+                    "move the target or the base, or change the links"
+                )
+            return (
+                f"the uav `{a.name}` cannot meet its own start, goal and instructions, even "
+                "alone: give more `segments` or check its instructions"
+            )
+    return None
+
+
+def _infeasible_alone(mission: ir.Mission, agent) -> bool:
+    fields = {}
+    for q in ("start", "goal", "base", "target", "left", "right"):
+        v = getattr(agent, q, None)
+        if isinstance(v, ir.Ref) and v.quantity is not None:
+            fields[q] = None
+    solo = mission.model_copy(
+        update={
+            "agents": [agent.model_copy(update=fields)],
+            "couplings": [],
+            "distances": [],
+            "objective": ir.Objective(sense="satisfy"),
+        }
+    )
+    try:
+        low = lower(solo)
+    except (LoweringError, ValueError):  # a sub-mission the lowering refuses explains nothing
+        return False
+    if low.infeasible is not None:
+        return True
+    res = solve(low.model, time_limit=_PROBE_TIME_S)
+    return res.status is Status.INFEASIBLE

@@ -942,8 +942,41 @@ class Checker:
             if style is None:
                 return
             seq.append((style, st.span))
+        if info.modality in ("arm", "gripper") and not self.check_chain_styles(seq, label):
+            return
         info.instructions.append(seq)
         self.check_style_conflicts(info, label)
+
+    def check_chain_styles(self, seq: list[tuple[ir.Style, Span]], label: str) -> bool:
+        """An arm's chain is one configuration, not a motion: it can lie on a side of an
+        obstacle, but it cannot circle, repeat a pass or do things in order."""
+        ok = True
+        if len(seq) > 1:
+            self.error(
+                "E605",
+                f"{label}: `then` orders a motion, and an arm's chain is one configuration",
+                seq[0][1].cover(seq[-1][1]),
+                "write each `pass SIDE of NAME` on its own",
+            )
+            ok = False
+        for style, span in seq:
+            if style.kind == "circle":
+                self.error(
+                    "E605",
+                    f"{label}: an arm's chain cannot circle `{style.obstacle}`",
+                    span,
+                    "circle applies to uav agents; an arm can `pass SIDE of NAME`",
+                )
+                ok = False
+            elif style.times != 1:
+                self.error(
+                    "E605",
+                    f"{label}: an arm's chain passes `{style.obstacle}` once, not {style.times} times",
+                    span,
+                    "drop `times`",
+                )
+                ok = False
+        return ok
 
     def check_style(self, st: ast.Style, label: str) -> ir.Style | None:
         name = st.obstacle.text

@@ -1,18 +1,21 @@
 """Lowering: a checked mission (IR) to one flat MIP, choosing the discretization the writer left open.
 
-Today this lowers UAV missions (one or several UAVs, shared points fixed or free, couplings,
-distance bounds, spatial styles, objectives); other modalities are refused with a clear message
-until their primitives exist.
+Every modality lowers here into the same model: UAVs (Bezier segments), arms (planar chains),
+bipeds (footsteps), fingers (contact selection and force closure) and grippers (a chain whose tip
+holds a contact). Couplings join the agents' point quantities: the equal ones share a value
+(fixed, or chosen by the solver), so the interfaces are chosen together with the motions.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from m3pdsl.geometry import shapes
+from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
     Region,
     ring_boxes,
@@ -23,7 +26,7 @@ from m3pdsl.geometry.regions import (
 )
 from m3pdsl.ir import models as ir
 from m3pdsl.model import FlatModel, VarBlock
-from m3pdsl.primitives import uav
+from m3pdsl.primitives import footstep, grasp, ik, uav
 from m3pdsl.primitives.common import (
     add_assignment,
     add_equal,
@@ -33,10 +36,40 @@ from m3pdsl.primitives.common import (
 )
 
 DEFAULT_SIDE_WIDTH = 0.2
+DEFAULT_SAMPLES = 4  # collision points inside each arm link
+RESOLUTION_SHARE = 1 / 16  # default contact spacing: about 13 candidates on a pentagon
+# A grasp must be force closure: the robustness over the tested wrench directions is at least
+# this (an upper bound on the true inscribed radius, and above 0.8 of it: closure is certain).
+MIN_ROBUSTNESS = 1e-3
 
 
 class LoweringError(Exception):
-    """The mission is valid but asks for something the lowering cannot build yet."""
+    """The mission is valid but asks for something the lowering cannot build."""
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A fingers or gripper agent's contact selection, the contact a tip may hold (`held`), its
+    robustness variable and its object."""
+
+    selection: grasp.ContactSelection
+    held: grasp.HeldContact
+    rho: VarBlock
+    object: str
+    shape: shapes.ConvexShape
+
+    @property
+    def candidates(self) -> Contacts:
+        return self.selection.candidates
+
+
+@dataclass(frozen=True)
+class Walk:
+    """A biped's footsteps and the walking frame its constraints use."""
+
+    steps: footstep.Footsteps
+    start_mid: np.ndarray
+    forward: np.ndarray
 
 
 @dataclass
@@ -44,12 +77,18 @@ class Lowered:
     model: FlatModel
     regions: list[Region]
     trajectories: dict[str, uav.Trajectory] = field(default_factory=dict)
+    chains: dict[str, ik.Chain] = field(default_factory=dict)
+    walks: dict[str, Walk] = field(default_factory=dict)
+    grasps: dict[str, Grasp] = field(default_factory=dict)
     points: dict[str, VarBlock] = field(default_factory=dict)
+    # chains whose tip holds a contact: the object they grasp (their regions ignore it)
+    holding: dict[str, str] = field(default_factory=dict)
+    chain_regions: list[Region] | None = None
     infeasible: str | None = None  # a reason known before solving (no room for a side box, ...)
     region_time_s: float = 0.0
 
 
-def obstacle_shape(o: ir.Obstacle) -> shapes.ConvexShape:
+def obstacle_shape(o: ir.Obstacle | ir.GraspObject) -> shapes.ConvexShape:
     s = o.shape
     return shapes.box(s.lower, s.upper) if isinstance(s, ir.Box) else shapes.polygon(s.vertices)
 
@@ -61,6 +100,12 @@ def default_segments(agent: ir.UavAgent) -> int:
         for s in ins.sequence:
             n += 3 * s.times if s.kind == "pass" else 5 * s.times
     return n
+
+
+def default_resolution(shape: shapes.ConvexShape) -> float:
+    v = np.asarray(shape.vertices, float)
+    perimeter = float(np.linalg.norm(v - np.roll(v, -1, axis=0), axis=1).sum())
+    return perimeter * RESOLUTION_SHARE
 
 
 class _Classes:
@@ -86,37 +131,106 @@ class _Classes:
         return out
 
 
-def lower(mission: ir.Mission) -> Lowered:
-    import time
+def _node(ref: ir.Ref) -> str:
+    return ref.name if ref.quantity is None else f"{ref.name}.{ref.quantity}"
 
-    unsupported = sorted({a.modality for a in mission.agents if a.modality != "uav"})
-    if unsupported:
-        raise LoweringError(
-            f"solving {', '.join(unsupported)} agents is not available yet: this build lowers uav "
-            "missions only (`m3p check` still checks the whole mission)"
-        )
+
+# Each modality's point quantities, as (quantity, IR field holding its value or None).
+_QUANTITY_FIELDS = {
+    "uav": (("start", "start"), ("goal", "goal")),
+    "arm": (("base", "base"), ("target", "target")),
+    "biped": (("left", "left"), ("right", "right"), ("goal", "goal")),
+    "fingers": (("contact", None),),
+    "gripper": (("base", "base"), ("contact", None)),
+}
+
+
+def _couplings(mission: ir.Mission) -> tuple[_Classes, dict[str, list[float]]]:
+    """Classes of equal points and the fixed value of each member known to have one."""
+    classes = _Classes()
+    fixed: dict[str, list[float]] = {}
+    for p in mission.points:
+        classes.find(p.name)
+        if p.position is not None:
+            fixed[p.name] = p.position
+    for a in mission.agents:
+        for q, fld in _QUANTITY_FIELDS[a.modality]:
+            here = f"{a.name}.{q}"
+            classes.find(here)
+            v = getattr(a, fld) if fld else None
+            if isinstance(v, ir.Ref):
+                classes.union(here, _node(v))
+            elif v is not None:
+                fixed[here] = v
+    for c in mission.couplings:
+        lhs = _node(c.lhs)
+        classes.find(lhs)
+        if isinstance(c.rhs, ir.Ref):
+            classes.union(lhs, _node(c.rhs))
+        else:
+            fixed[lhs] = c.rhs
+    return classes, fixed
+
+
+def _value_of(classes: _Classes, fixed: dict, node: str) -> np.ndarray | None:
+    """The fixed value of `node`'s class, if any member has one."""
+    root = classes.find(node)
+    for m in classes.groups().get(root, [node]):
+        if m in fixed:
+            return np.asarray(fixed[m], float)
+    return None
+
+
+def lower(mission: ir.Mission) -> Lowered:
     ws = mission.workspace
     lower_b, upper_b = np.asarray(ws.lower, float), np.asarray(ws.upper, float)
     disc = mission.discretization or ir.Discretization()
     width = disc.side_width or DEFAULT_SIDE_WIDTH
     obstacles = {o.name: obstacle_shape(o) for o in mission.obstacles}
+    objects = {o.name: obstacle_shape(o) for o in mission.objects}
     obs_list = list(obstacles.values())
     model = FlatModel(name="mission")
+    classes, fixed = _couplings(mission)
 
-    # regions: IRIS from the mission's fixed points first, then free cells; then style boxes
-    t0 = time.perf_counter()
-    seeds = [p.position for p in mission.points if p.position is not None]
+    # chains whose tip holds a contact: a gripper its own, an arm one its target is coupled to
+    holding: dict[str, str] = {}
     for a in mission.agents:
-        seeds += [q for q in (a.start, a.goal) if isinstance(q, list)]
-    n_regions = disc.regions or max(4, 2 * len(obs_list) + 4)
+        if isinstance(a, ir.GripperAgent):
+            holding[a.name] = a.name
+    for a in mission.agents:
+        if isinstance(a, ir.ArmAgent):
+            root = classes.find(f"{a.name}.target")
+            for b in mission.agents:
+                if isinstance(b, ir.FingersAgent) and classes.find(f"{b.name}.contact") == root:
+                    holding[a.name] = b.name
+
+    # regions: IRIS from the mission's fixed points first, then free cells; objects are
+    # obstacles for everything but a chain that holds one (it avoids the object face by face)
+    t0 = time.perf_counter()
+    seeds = [list(map(float, v)) for v in fixed.values()]
+    blocked = obs_list + list(objects.values())
+    n_regions = disc.regions or max(4, 2 * len(blocked) + 4)
     regions = safe_regions(
-        lower_b, upper_b, obs_list, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
+        lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
     )
     model.log_call("generate_iris_regions")
+    chain_regions = None
+    if holding:
+        held = {mission.agent(g).object for g in holding.values()}
+        chain_seeds = seeds + [turning_centre(objects[o]).tolist() for o in sorted(held)]
+        chain_regions = safe_regions(
+            lower_b,
+            upper_b,
+            obs_list,
+            chain_seeds,
+            max_regions=max(4, 2 * len(obs_list) + 4) if disc.regions is None else disc.regions,
+            rng_seed=disc.seed or 0,
+        )
     style_regions: dict[tuple, tuple[int, ...]] = {}
+    chain_style: dict[tuple, int] = {}  # the side box's index among `chain_regions`
     reason = None
     for a in mission.agents:
-        for ins in a.instructions:
+        for ins in getattr(a, "instructions", []):
             for s in ins.sequence:
                 key = (s.kind, s.obstacle, s.side.value if s.side else None)
                 if key in style_regions:
@@ -135,6 +249,9 @@ def lower(mission: ir.Mission) -> Lowered:
                     continue
                 style_regions[key] = tuple(range(len(regions), len(regions) + len(boxes)))
                 regions.extend(boxes)
+                if chain_regions is not None and s.kind == "pass":
+                    chain_style[key] = len(chain_regions)
+                    chain_regions.extend(boxes)
     if style_regions:
         model.log_call("augment_iris_regions")
     # cut the regions at the axes of every circled obstacle, so ray crossings become transitions
@@ -149,70 +266,117 @@ def lower(mission: ir.Mission) -> Lowered:
         quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
         quadrants[key[1]] = cut.quadrant
     pieces = {
-        key: tuple(np.flatnonzero(np.isin(origin, [i])) for i in idx)
-        for key, idx in style_regions.items()
+        key: tuple(np.flatnonzero(origin == i) for i in idx) for key, idx in style_regions.items()
     }
     region_time = time.perf_counter() - t0
-    result = Lowered(model, regions, region_time_s=region_time)
+    result = Lowered(
+        model,
+        regions,
+        holding=holding,
+        chain_regions=chain_regions,
+        region_time_s=region_time,
+    )
     if reason is not None:
         result.infeasible = reason
         return result
 
-    # trajectories
+    # agents
+    columns: dict[str, np.ndarray] = {}
     for a in mission.agents:
-        n = a.segments or default_segments(a)
-        result.trajectories[a.name] = uav.add_trajectory(
-            model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
-        )
-
-    # shared points, couplings
-    classes = _Classes()
-    fixed: dict[str, list[float]] = {}
-    for p in mission.points:
-        classes.find(p.name)
-        if p.position is not None:
-            fixed[p.name] = p.position
-        else:
-            P = model.add_vars(
-                f"point.{p.name}", len(ws.lower), lb=lower_b, ub=upper_b, quantity=f"point.{p.name}"
+        if isinstance(a, ir.UavAgent):
+            n = a.segments or default_segments(a)
+            tr = uav.add_trajectory(
+                model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
             )
-            Z = model.add_vars(f"point.{p.name}.H", (1, len(regions)), kind="binary")
-            add_assignment(model, f"point.{p.name}.assign", Z)
-            add_membership(
+            result.trajectories[a.name] = tr
+            columns[f"{a.name}.start"], columns[f"{a.name}.goal"] = tr.start, tr.goal
+        elif isinstance(a, ir.ArmAgent | ir.GripperAgent):
+            holds = a.name in holding
+            chain = ik.add_chain(
                 model,
-                f"point.{p.name}.member",
-                P.index.reshape(1, 1, -1),
-                Z,
-                regions,
+                a.name,
+                a.links,
+                chain_regions if holds and chain_regions is not None else regions,
                 lower_b,
                 upper_b,
-                disc.big_m,
+                facets=a.facets or ik.DEFAULT_FACETS,
+                samples=DEFAULT_SAMPLES if a.samples is None else a.samples,
+                big_m=disc.big_m,
+                projection_clearance=True,
             )
-            result.points[p.name] = P
-    columns: dict[str, np.ndarray] = {f"point:{n}": P.index for n, P in result.points.items()}
+            result.chains[a.name] = chain
+            columns[f"{a.name}.base"] = chain.base
+            if isinstance(a, ir.ArmAgent):
+                columns[f"{a.name}.target"] = chain.tip
+        elif isinstance(a, ir.BipedAgent):
+            result.walks[a.name] = _lower_biped(model, a, classes, fixed, regions, disc, ws)
+            fs = result.walks[a.name].steps
+            columns.update(
+                {f"{a.name}.left": fs.left, f"{a.name}.right": fs.right, f"{a.name}.goal": fs.goal}
+            )
+        if isinstance(a, ir.FingersAgent | ir.GripperAgent):
+            shape = objects[a.object]
+            cands = sample_boundary(shape, a.resolution or default_resolution(shape))
+            count = a.count if isinstance(a, ir.FingersAgent) else (a.count or 2)
+            if count > len(cands):
+                raise LoweringError(
+                    f"`{a.name}` needs {count} distinct contacts but object `{a.object}` has "
+                    f"only {len(cands)} candidates at this resolution: give a finer `resolution`"
+                )
+            sel = grasp.add_contact_selection(model, a.name, cands, count, a.modality)
+            rho = grasp.add_wrench(model, f"{a.name}.wrench", sel, shape, a.friction)
+            add_triplets(
+                model,
+                f"{a.name}.closure",
+                [0],
+                rho.index.reshape(-1),
+                [1.0],
+                1,
+                ">=",
+                MIN_ROBUSTNESS,
+            )
+            held = grasp.add_held_contact(model, f"{a.name}.held", sel, lower_b, upper_b)
+            result.grasps[a.name] = Grasp(sel, held, rho, a.object, shape)
+            columns[f"{a.name}.contact"] = held.Y.index
+            if isinstance(a, ir.GripperAgent):
+                add_equal(model, f"{a.name}.tip", result.chains[a.name].tip, held.Y.index)
 
-    def node(ref: ir.Ref) -> str:
-        return ref.name if ref.quantity is None else f"{ref.name}.{ref.quantity}"
+    # a chain that holds a contact keeps its links off the object and reaches it from outside
+    for name, owner in holding.items():
+        chain, held = result.chains[name], result.grasps[owner]
+        segs = chain.subsegments()
+        grasp.add_object_avoidance(model, f"{name}.avoid", segs[:-1], held.shape, lower_b, upper_b)
+        grasp.add_tip_on_held_face(
+            model,
+            f"{name}.approach",
+            held.selection,
+            held.held,
+            segs[-1][0],
+            held.shape,
+            lower_b,
+            upper_b,
+        )
 
-    for a in mission.agents:
-        traj = result.trajectories[a.name]
-        columns[f"{a.name}.start"] = traj.start
-        columns[f"{a.name}.goal"] = traj.goal
-        for q in ("start", "goal"):
-            v = getattr(a, q)
-            here = f"{a.name}.{q}"
-            classes.find(here)
-            if isinstance(v, ir.Ref):
-                classes.union(here, node(v))
-            elif v is not None:
-                fixed[here] = v
-    for c in mission.couplings:
-        lhs = node(c.lhs)
-        classes.find(lhs)
-        if isinstance(c.rhs, ir.Ref):
-            classes.union(lhs, node(c.rhs))
-        else:
-            fixed[lhs] = c.rhs
+    # free shared points
+    for p in mission.points:
+        if p.position is not None:
+            continue
+        P = model.add_vars(
+            f"point.{p.name}", len(ws.lower), lb=lower_b, ub=upper_b, quantity=f"point.{p.name}"
+        )
+        Z = model.add_vars(f"point.{p.name}.H", (1, len(regions)), kind="binary")
+        add_assignment(model, f"point.{p.name}.assign", Z)
+        add_membership(
+            model,
+            f"point.{p.name}.member",
+            P.index.reshape(1, 1, -1),
+            Z,
+            regions,
+            lower_b,
+            upper_b,
+            disc.big_m,
+        )
+        result.points[p.name] = P
 
     def cols_of(n: str) -> np.ndarray | None:
         if n in result.points:
@@ -228,13 +392,17 @@ def lower(mission: ir.Mission) -> Lowered:
         else:
             for m in var_members[1:]:
                 add_equal(model, f"couple.{m}", cols_of(m), cols_of(var_members[0]))
-    model.log_call("add_trajectory_endpoint_constraints")
+    if result.trajectories:
+        model.log_call("add_trajectory_endpoint_constraints")
+    if result.chains:
+        model.log_call("add_base_target_constraints")
+    if result.grasps:
+        model.log_call("add_end_effector_constraints")
 
     def operand_cols(v):
         if isinstance(v, ir.Ref):
-            n = node(v)
-            root = classes.find(n)
-            group = classes.groups()[root]
+            n = _node(v)
+            group = classes.groups()[classes.find(n)]
             value = next((fixed[m] for m in group if m in fixed), None)
             if value is not None:
                 return None, np.asarray(value, float)
@@ -255,6 +423,15 @@ def lower(mission: ir.Mission) -> Lowered:
 
     # spatial styles
     for a in mission.agents:
+        if a.name in result.chains:
+            for i, ins in enumerate(a.instructions):
+                for j, s in enumerate(ins.sequence):
+                    key = (s.kind, s.obstacle, s.side.value)
+                    main = [chain_style[key]] if a.name in holding else pieces[key][0]
+                    ik.add_chain_side(model, f"{a.name}.style{i}.{j}", result.chains[a.name], main)
+            continue
+        if a.name not in result.trajectories:
+            continue
         traj = result.trajectories[a.name]
         for i, ins in enumerate(a.instructions):
             events = []
@@ -274,27 +451,108 @@ def lower(mission: ir.Mission) -> Lowered:
             for j in range(1, len(events)):
                 uav.add_order(model, f"{a.name}.style{i}.order{j}", events[j - 1], events[j])
 
-    # objective
-    objective = mission.objective or ir.Objective(
-        sense="minimize",
-        terms=[ir.Term(measure=ir.Measure.SMOOTHNESS, agents=[a.name for a in mission.agents])],
+    _objective(mission, result, classes, fixed)
+    return result
+
+
+def _lower_biped(
+    model: FlatModel,
+    a: ir.BipedAgent,
+    classes: _Classes,
+    fixed: dict,
+    regions: list[Region],
+    disc: ir.Discretization,
+    ws: ir.Workspace,
+) -> Walk:
+    """Footsteps in the walking frame the starting feet give (right to left foot is lateral)."""
+    left = _value_of(classes, fixed, f"{a.name}.left")
+    right = _value_of(classes, fixed, f"{a.name}.right")
+    goal = _value_of(classes, fixed, f"{a.name}.goal")
+    step = a.step_length or footstep.DEFAULT_STEP_LENGTH
+    if left is not None and right is not None and np.linalg.norm(left - right) > 1e-9:
+        e_lat = (left - right) / np.linalg.norm(left - right)
+        mid = 0.5 * (left + right)
+    else:
+        e_lat, mid = np.array([-1.0, 0.0]), np.asarray(left if left is not None else right)
+    forward = np.array([e_lat[1], -e_lat[0]])
+    if a.steps is not None:
+        n = a.steps
+    else:
+        far = (
+            float(np.linalg.norm(goal - mid))
+            if goal is not None and mid is not None
+            else float(np.linalg.norm(np.subtract(ws.upper, ws.lower)))
+        )
+        # a sideways walk covers about half a step per step: room for that, and two spare
+        n = 2 + 2 * math.ceil(far / step) + 2
+    fs = footstep.add_footsteps(
+        model,
+        a.name,
+        n,
+        regions,
+        ws.lower,
+        ws.upper,
+        step,
+        e_lat,
+        big_m=disc.big_m,
     )
+    return Walk(fs, np.zeros(2) if mid is None else np.asarray(mid, float), forward)
+
+
+def _objective(mission: ir.Mission, result: Lowered, classes: _Classes, fixed: dict) -> None:
+    model = result.model
+    objective = mission.objective
+    if objective is None:
+        terms = []
+        uavs = [n for n in result.trajectories]
+        if uavs:
+            terms.append(ir.Term(measure=ir.Measure.SMOOTHNESS, agents=uavs))
+        walkers = list(result.walks)
+        if walkers:
+            terms.append(ir.Term(measure=ir.Measure.STEPS, agents=walkers))
+            terms.append(ir.Term(weight=0.1, measure=ir.Measure.LENGTH, agents=walkers))
+        hands = list(result.grasps)
+        if hands:
+            terms.append(ir.Term(weight=-1.0, measure=ir.Measure.ROBUSTNESS, agents=hands))
+        objective = ir.Objective(sense="minimize", terms=terms)
     if objective.sense == "maximize":
         model.sense = "maximize"
     for t_i, term in enumerate(objective.terms):
         for name in term.agents:
-            traj = result.trajectories[name]
             label = f"objective{t_i}.{name}"
             m = term.measure.value
-            if m.startswith("smoothness"):
-                uav.add_smoothness(
-                    model, label, traj, term.weight, "l1" if m.endswith("_l1") else "l2"
-                )
-            elif m.startswith("length"):
-                uav.add_length(model, label, traj, term.weight, "l1" if m.endswith("_l1") else "l2")
-            else:
-                raise LoweringError(f"objective measure `{m}` does not apply to uav `{name}`")
-    return result
+            if name in result.trajectories:
+                traj = result.trajectories[name]
+                norm = "l1" if m.endswith("_l1") else "l2"
+                if m.startswith("smoothness"):
+                    uav.add_smoothness(model, label, traj, term.weight, norm)
+                    continue
+                if m.startswith("length"):
+                    uav.add_length(model, label, traj, term.weight, norm)
+                    continue
+            elif name in result.walks:
+                walk = result.walks[name]
+                fs = walk.steps
+                if m == "steps":
+                    footstep.add_step_count(model, label, fs, term.weight)
+                    continue
+                if m == "length":
+                    footstep.add_step_length(model, label, fs, term.weight)
+                    continue
+                if m == "goal_error":
+                    goal = _value_of(classes, fixed, f"{name}.goal")
+                    if goal is not None:
+                        footstep.add_goal_error(model, label, fs, goal, term.weight)
+                    continue
+                if m == "deviation":
+                    footstep.add_lane_deviation(
+                        model, label, fs, walk.start_mid, walk.forward, term.weight
+                    )
+                    continue
+            elif name in result.grasps and m == "robustness":
+                grasp.add_robustness(model, label, result.grasps[name].rho, term.weight)
+                continue
+            raise LoweringError(f"objective measure `{m}` does not apply to `{name}`")
 
 
 def add_distance(

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from m3pdsl.compiler.catalog import QUANTITIES
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.regions import turning_centre
 from m3pdsl.ir import models as ir
@@ -132,10 +133,18 @@ def _spec_text(spec: ir.Ref | list[float]) -> str:
 
 
 class _Solution:
-    def __init__(self, mission: ir.Mission, curves: dict[str, np.ndarray], points: dict, tol):
+    def __init__(
+        self,
+        mission: ir.Mission,
+        curves: dict[str, np.ndarray],
+        points: dict,
+        tol,
+        quantities: dict[str, np.ndarray] | None = None,
+    ):
         self.mission = mission
         self.curves = curves
         self.points = points
+        self.quantities = quantities or {}
         self.tol = tol
         self.dim = mission.workspace.dim
         self.shared = {p.name: p for p in mission.points}
@@ -163,6 +172,9 @@ class _Solution:
             if c is None:
                 return _Value(None, f"uav `{spec.name}` has no valid path")
             return _Value(c[0, 0] if spec.quantity == "start" else c[-1, 3])
+        solved = self.quantities.get(f"{spec.name}.{spec.quantity}")
+        if solved is not None:
+            return _Value(np.asarray(solved, float))
         given = getattr(agent, spec.quantity, None)
         if isinstance(given, list):
             return _Value(np.asarray(given, float))
@@ -525,12 +537,6 @@ def _distance(sol: _Solution, db: ir.DistanceBound) -> Check:
     return Check("distance", ok, detail, None, d)
 
 
-def _mentions_uav(mission: ir.Mission, spec) -> bool:
-    if not isinstance(spec, ir.Ref) or spec.quantity is None:
-        return False
-    return any(a.name == spec.name and isinstance(a, ir.UavAgent) for a in mission.agents)
-
-
 # --------------------------------------------------------------------------------------------
 # entry point
 
@@ -541,12 +547,15 @@ def verify_uav(
     points: dict[str, np.ndarray] | None = None,
     tol: float = 1e-5,
     samples_per_segment: int = 200,
+    quantities: dict[str, np.ndarray] | None = None,
 ) -> Verdict:
-    """Check every UAV of `mission` flying `paths[name]` ((N, 4, d) Bezier control points).
+    """Check every UAV of `mission` flying `paths[name]` ((N, 4, d) Bezier control points), the
+    free points, the couplings and the distance bounds.
 
-    `points` holds the solved positions of free shared points. Other modalities are left to their
-    own verifiers; a coupling or bound that needs one of their quantities says "not verified here"
-    and holds.
+    `points` holds the solved positions of free shared points, `quantities` the solved point
+    quantities of the other agents (`"arm.base"`, `"walker.goal"`, ...). A coupling or bound that
+    needs a quantity not given there says "not verified here" and holds: the other modalities'
+    own checks are in `verify.mission`.
     """
     points = dict(points or {})
     s = int(samples_per_segment)
@@ -561,7 +570,7 @@ def verify_uav(
         verdict.checks.append(chk)
         if c is not None:
             curves[a.name] = c
-    sol = _Solution(mission, curves, points, tol)
+    sol = _Solution(mission, curves, points, tol, quantities)
     verdict.extend(_free_points(mission, points, obstacles, tol))
 
     for a in uavs:
@@ -587,11 +596,13 @@ def verify_uav(
     for a in mission.agents:
         if isinstance(a, ir.UavAgent):
             continue
-        for field_name in type(a).model_fields:
-            spec = getattr(a, field_name)
-            if isinstance(spec, ir.Ref) and _mentions_uav(mission, spec):
-                mine = ir.Ref(name=a.name, quantity=field_name)
-                label = f"{a.name}.{field_name} = {spec}"
-                verdict.checks.append(sol.coincide("coupling", a.name, mine, spec, label))
+        for field_name in QUANTITIES[a.modality]:
+            spec = getattr(a, field_name, None)
+            if spec is None or f"{a.name}.{field_name}" not in sol.quantities:
+                continue
+            mine = ir.Ref(name=a.name, quantity=field_name)
+            label = f"{a.name}.{field_name} = {_spec_text(spec)}"
+            kind = "coupling" if isinstance(spec, ir.Ref) else field_name
+            verdict.checks.append(sol.coincide(kind, a.name, mine, spec, label))
     verdict.extend(_distance(sol, db) for db in mission.distances)
     return verdict

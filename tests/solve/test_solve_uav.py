@@ -11,7 +11,6 @@ import pytest
 
 from m3pdsl.backends import Status
 from m3pdsl.compiler import compile_text, load_mission
-from m3pdsl.compiler.lower import LoweringError, lower
 from m3pdsl.pipeline import solve_mission
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -71,12 +70,6 @@ def test_circle_wedged_against_the_wall_is_infeasible_with_a_reason():
     assert "no room to circle `post`" in sol.message
 
 
-def test_other_modalities_are_refused_clearly():
-    mission = load_mission(ROOT / "tests" / "missions" / "ik_two_obstacles.m3p")
-    with pytest.raises(LoweringError, match="arm agents is not available yet"):
-        lower(mission)
-
-
 def test_cli_solve_writes_json_and_picture(tmp_path):
     out_json, out_png = tmp_path / "r.json", tmp_path / "r.png"
     proc = subprocess.run(
@@ -116,8 +109,14 @@ def test_cli_solve_exit_codes(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "m3pdsl", "solve", str(arm)], capture_output=True, text=True
     )
-    assert proc.returncode == 6
-    assert "not available yet" in proc.stderr
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "m3pdsl", "solve", str(arm), "--solver", "copt"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 6, proc.stdout + proc.stderr
+    assert "highs" in proc.stderr
 
 
 BOX = "workspace [-3, 3] x [-3, 3]\nobstacle box1 = box (-0.6, -0.6) .. (0.6, 0.6)\n"

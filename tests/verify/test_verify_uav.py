@@ -260,7 +260,7 @@ def test_top_level_coupling_between_uavs():
     assert not c.ok and "b.start = a.goal" in c.detail
 
 
-def test_other_modalities_are_not_verified_here():
+def test_other_modalities_are_checked_from_their_solved_quantities():
     src = """
     workspace [-3, 3] x [-3, 3]
     point handoff free
@@ -269,11 +269,17 @@ def test_other_modalities_are_not_verified_here():
     distance(arm.target, drone.start) >= 1
     """
     m = compile_text(src)
-    v = verify_uav(m, {"drone": spline((2.2, -2.2), (1, 1))}, points={"handoff": [1, 1]})
+    path = {"drone": spline((2.2, -2.2), (1, 1))}
+    v = verify_uav(m, path, points={"handoff": [1, 1]})
     assert v.ok, v.summary()
-    link = one(v, "coupling", "arm")
-    assert "not verified here" in link.detail
+    assert not [c for c in v.checks if c.agent == "arm"]  # nothing claimed without the arm's plan
     assert one(v, "distance", None).value > 1  # the arm's target is fixed in the IR
+    solved = {"arm.base": [1, 1], "arm.target": [-1.2, 1.8]}
+    v = verify_uav(m, path, points={"handoff": [1, 1]}, quantities=solved)
+    assert v.ok, v.summary()
+    assert "both at" in one(v, "coupling", "arm").detail
+    v = verify_uav(m, path, points={"handoff": [1, 1]}, quantities={**solved, "arm.base": [0, 1]})
+    assert [c.name for c in v.failures()] == ["coupling"]
 
 
 def test_verdict_json_and_summary():
