@@ -171,7 +171,14 @@ def cmd_solve(args) -> int:
         return EXIT_MISSION_ERROR
     _quiet_highs_banner()
     try:
-        sol = solve_mission(res.mission, args.backend, args.solver, args.time_limit, args.gap)
+        sol = solve_mission(
+            res.mission,
+            args.backend,
+            args.solver,
+            args.time_limit,
+            args.gap,
+            strategy=args.strategy,
+        )
     except (SolverError, LoweringError) as err:
         print(f"m3p: {err}", file=sys.stderr)
         return EXIT_SOLVER
@@ -318,6 +325,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", help="MIP solver (default highs); see `m3p solvers`")
     p.add_argument("--time-limit", type=float, metavar="S", help="seconds")
     p.add_argument("--gap", type=float, help="relative MIP gap")
+    p.add_argument(
+        "--strategy",
+        choices=("joint", "sequential"),
+        help="joint: every agent in one MIP (default); sequential: one agent at a time in the "
+        "mission's order, each taking the earlier ones' interfaces as fixed",
+    )
     p.add_argument("--plot", metavar="OUT.png", help="write a picture of the plan")
     p.add_argument("--json", metavar="OUT.json", help="write the result as JSON")
     p.set_defaults(func=cmd_solve)

@@ -66,6 +66,9 @@ class MissionSolution:
         }
 
 
+STRATEGIES = ("joint", "sequential")
+
+
 def solve_mission(
     mission: ir.Mission,
     backend: str | None = None,
@@ -73,14 +76,24 @@ def solve_mission(
     time_limit: float | None = None,
     gap: float | None = None,
     threads: int | None = None,
+    strategy: str | None = None,
 ) -> MissionSolution:
-    """Solve a checked mission. Arguments override the mission's `solve { ... }` settings."""
+    """Solve a checked mission. Arguments override the mission's `solve { ... }` settings.
+
+    `strategy` "joint" (the default) solves every agent and coupling in one MIP; "sequential"
+    solves the agents one at a time in the mission's order, each taking the interfaces the
+    earlier ones chose as fixed (the paper's dataset composition and Expert-MIP baseline)."""
     settings = mission.solve or ir.SolveSettings()
     backend = backend or settings.backend or DEFAULT_BACKEND
     solver = solver or settings.solver or DEFAULT_SOLVER
     time_limit = time_limit if time_limit is not None else settings.time_limit
     gap = gap if gap is not None else settings.gap
     threads = threads if threads is not None else settings.threads
+    strategy = strategy or settings.strategy or "joint"
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown strategy {strategy!r}: use {' or '.join(STRATEGIES)}")
+    if strategy == "sequential" and len(mission.agents) > 1:
+        return _solve_sequential(mission, backend, solver, time_limit, gap, threads)
 
     t0 = time.perf_counter()
     lowered = lower(mission)
@@ -125,6 +138,116 @@ def solve_mission(
     out.plan = plan
     out.verdict = verify_mission(mission, plan)
     times["verify"] = time.perf_counter() - t2
+    return out
+
+
+_POINT_FIELDS = ("start", "goal", "base", "target", "left", "right")
+
+
+def _stage(mission: ir.Mission, agent, solved: dict[str, np.ndarray]) -> ir.Mission:
+    """The sub-mission of one agent: what earlier stages solved is fixed, what later stages
+    will solve is left free, and only this agent's objective terms stay."""
+
+    def fixed_or(ref):
+        if not isinstance(ref, ir.Ref):
+            return ref, True
+        key = ref.name if ref.quantity is None else f"{ref.name}.{ref.quantity}"
+        if key in solved:
+            return [float(x) for x in solved[key]], True
+        if ref.quantity is None or ref.name == agent.name:
+            return ref, True  # a shared point this stage chooses, or its own quantity
+        return None, False  # another agent's, solved later: free for now
+
+    update = {}
+    for q in _POINT_FIELDS:
+        if hasattr(agent, q):
+            update[q] = fixed_or(getattr(agent, q))[0]
+    couplings = []
+    for c in mission.couplings:
+        sides = [c.lhs, c.rhs]
+        if not any(isinstance(x, ir.Ref) and x.name == agent.name for x in sides):
+            continue
+        lhs, ok_l = fixed_or(c.lhs)
+        rhs, ok_r = fixed_or(c.rhs)
+        if not (ok_l and ok_r):
+            continue
+        if not isinstance(lhs, ir.Ref):
+            lhs, rhs = rhs, lhs
+        if isinstance(lhs, ir.Ref):
+            couplings.append(ir.Coupling(lhs=lhs, rhs=rhs))
+    distances = []
+    for d in mission.distances:
+        a, ok_a = fixed_or(d.a)
+        b, ok_b = fixed_or(d.b)
+        mine = [x for x in (d.a, d.b) if isinstance(x, ir.Ref) and x.name == agent.name]
+        if ok_a and ok_b and mine:
+            distances.append(d.model_copy(update={"a": a, "b": b}))
+    objective = mission.objective
+    if objective is not None:
+        terms = [
+            t.model_copy(update={"agents": [agent.name]})
+            for t in objective.terms
+            if agent.name in t.agents
+        ]
+        objective = objective.model_copy(update={"terms": terms})
+    points = [
+        p.model_copy(update={"position": [float(x) for x in solved[p.name]]})
+        if p.position is None and p.name in solved
+        else p
+        for p in mission.points
+    ]
+    return mission.model_copy(
+        update={
+            "agents": [agent.model_copy(update=update)],
+            "couplings": couplings,
+            "distances": distances,
+            "objective": objective,
+            "points": points,
+        }
+    )
+
+
+def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> MissionSolution:
+    plan = Plan()
+    solved: dict[str, np.ndarray] = {}
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+    last = None
+    for k, agent in enumerate(mission.agents):
+        left = None if time_limit is None else max(1.0, time_limit - (time.perf_counter() - t0))
+        sub = _stage(mission, agent, solved)
+        part = solve_mission(sub, backend, solver, left, gap, threads, strategy="joint")
+        last = part
+        for key, v in part.times.items():
+            times[key] = times.get(key, 0.0) + v
+        if part.plan is None:
+            msg = (
+                f"stage {k + 1} of {len(mission.agents)} (`{agent.name}`) found no plan given "
+                f"the interfaces the earlier stages chose: {part.message}"
+            )
+            status = part.status if k == 0 else Status.INFEASIBLE
+            if part.status is Status.TIME_LIMIT:
+                status = Status.TIME_LIMIT
+            return MissionSolution(status, msg, part.lowered, part.result, times=times)
+        for attr in ("paths", "points", "arms", "walks", "grasps"):
+            getattr(plan, attr).update(getattr(part.plan, attr))
+        solved.update({n: np.asarray(v, float) for n, v in part.plan.points.items()})
+        solved.update(part.plan.quantities())
+        for n, c in part.plan.paths.items():
+            solved[f"{n}.start"], solved[f"{n}.goal"] = c[0, 0], c[-1, 3]
+    t1 = time.perf_counter()
+    out = MissionSolution(
+        last.status,
+        f"sequential: {len(mission.agents)} stages, each taking the earlier interfaces as fixed",
+        last.lowered,
+        last.result,
+        paths=plan.paths,
+        points=plan.points,
+        times=times,
+        plan=plan,
+    )
+    out.verdict = verify_mission(mission, plan)
+    times["verify"] = times.get("verify", 0.0) + time.perf_counter() - t1
     return out
 
 
