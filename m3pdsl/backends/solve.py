@@ -10,6 +10,11 @@ MIQP strategies (``miqp=``):
   3. Solve the continuous relaxation of the MIQP: its optimum is a valid bound, hence ``gap``.
   The status is FEASIBLE (the assignment may be suboptimal for the MIQP), OPTIMAL only when the
   relaxation bound closes the gap to ``1e-6``.
+  With a time limit, stage 1 gets ``FIRST_STAGE_SHARE`` of it. If it ends without any
+  assignment (the L1 objective's relaxation bound is often 0, and on hard missions, circles
+  among them, the search then finds no incumbent at all), the rest of the time goes to the
+  feasibility problem (no objective), which finds an assignment far sooner; stage 2 then
+  optimizes the trajectory for it, and the message says so.
   The two QP stages go to ``qp_solver``: ``"auto"`` takes Clarabel (an interior-point solver
   that ships with CVXPY) where it is installed, else the MILP solver itself; measured on a
   4,000-column trajectory QP, Clarabel took 0.09 s where HiGHS's active-set QP took 15 s.
@@ -38,6 +43,7 @@ from m3pdsl.model import FlatModel, ProblemClass
 MIQP_STRATEGIES = ("auto", "native", "milp+qp")
 MILP_QP_MESSAGE = "MIQP solved as MILP counterpart + fixed-assignment QP"
 OPTIMALITY_TOLERANCE = 1e-6
+FIRST_STAGE_SHARE = 0.5
 
 
 def solve(
@@ -355,8 +361,22 @@ def _solve_milp_qp(
     """The milp+qp strategy (see the module docstring); ``lin`` is ``model.linearized()``."""
     started = time.perf_counter()
     qp_options = options if qp_caps.threads else dataclasses.replace(options, threads=None)
-    milp = _run(be, lin, caps, options)
+    first = options
+    if options.time_limit is not None:
+        first = dataclasses.replace(options, time_limit=FIRST_STAGE_SHARE * options.time_limit)
+    milp = _run(be, lin, caps, first)
     solve_time = milp.solve_time_s
+    fallback = None
+    if milp.x is None and milp.outcome in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT):
+        waited = time.perf_counter() - started
+        search = _run(be, lin.without_objective(), caps, _remaining(options, started, 0.1))
+        solve_time += search.solve_time_s
+        if search.x is not None and search.outcome is Outcome.OPTIMAL:
+            milp = dataclasses.replace(search, outcome=Outcome.TIME_LIMIT)
+            fallback = (
+                f"the MILP counterpart found no assignment in {waited:.3g} s; a feasibility "
+                "search found one"
+            )
 
     def done(res: SolveResult, extra: str = "") -> SolveResult:
         res.strategy = "milp+qp"
@@ -414,7 +434,9 @@ def _solve_milp_qp(
     ):
         status = Status.OPTIMAL
         notes.append("the relaxation bound proves the assignment optimal")
-    if milp.outcome is not Outcome.OPTIMAL:
+    if fallback is not None:
+        notes.append(fallback)
+    elif milp.outcome is not Outcome.OPTIMAL:
         notes.append("the MILP stage stopped at a limit")
     res = SolveResult(
         status=status,
