@@ -346,7 +346,8 @@ def _agent_alone(mission: ir.Mission) -> str | None:
                 plain = a.model_copy(update={"instructions": []})
                 if a.instructions and not _infeasible_alone(mission, plain):
                     said = ", ".join(
-                        f"`pass {s.side.value} of {s.obstacle}`"
+                        f"`pass {s.side.value}{' of' if s.side.value in ('left', 'right') else ''}"
+                        f" {s.obstacle}`"
                         for ins in a.instructions
                         for s in ins.sequence
                     )
@@ -358,7 +359,8 @@ def _agent_alone(mission: ir.Mission) -> str | None:
                 return (
                     f"the {a.modality} `{a.name}` cannot reach its target with its links clear of "
                     "the obstacles (with the room its relaxed joint angles need), even alone: "
-                    "move the target or the base, or change the links"
+                    "move the target or the base, change the links, or give more `facets` "
+                    "(each link may then be off its length by less, so it needs less room)"
                 )
             return (
                 f"the uav `{a.name}` cannot meet its own start, goal and instructions, even "
