@@ -1,0 +1,55 @@
+"""The paper's eight multi-modal compositions solve jointly in one MIP and verify, through both
+backends with the default solver; an over-constrained interface is infeasible, naming it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from m3pdsl.backends import Status
+from m3pdsl.compiler import compile_text, load_mission
+from m3pdsl.pipeline import solve_mission
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+COMPOSITIONS = {
+    "footstep+ik": "footstep_ik.m3p",
+    "uav+ik": "uav_ik_handoff.m3p",
+    "footstep+uav": "footstep_uav_meet.m3p",
+    "multi-uav": "multi_uav_rendezvous.m3p",
+    "multi-footstep": "multi_footstep.m3p",
+    "multi-ik": "multi_ik.m3p",
+    "footstep+ik+grasp": "footstep_ik_grasp.m3p",
+    "uav+ik+grasp": "uav_ik_grasp.m3p",
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["cvxpy", "pyomo"])
+@pytest.mark.parametrize("composition", list(COMPOSITIONS))
+def test_composition_solves_jointly_and_verifies(composition, backend):
+    mission = load_mission(MISSIONS / COMPOSITIONS[composition])
+    sol = solve_mission(mission, backend=backend, time_limit=20)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    agents = {a.name for a in mission.agents}
+    solved = set(sol.plan.paths) | set(sol.plan.arms) | set(sol.plan.walks) | set(sol.plan.grasps)
+    assert agents <= solved
+    links = [c for c in sol.verdict.checks if c.name in ("coupling", "start", "goal")]
+    assert links and all(c.ok for c in links)
+
+
+def test_an_over_constrained_interface_is_infeasible_naming_the_coupling():
+    """Both bipeds must end at the meeting point, but it is fixed out of the second one's reach
+    in its steps: each walk alone is fine, the coupling is not."""
+    text = (MISSIONS / "multi_footstep.m3p").read_text()
+    text = text.replace("point meet = (0, 2)", "point meet free").replace(
+        "minimize steps(alice) + steps(bob)",
+        "distance(meet, alice.left) <= 1\ndistance(meet, bob.left) <= 1\n"
+        "minimize steps(alice) + steps(bob)",
+    )
+    sol = solve_mission(compile_text(text), time_limit=30)
+    assert sol.status is Status.INFEASIBLE
+    assert "not all together" in sol.message
+    assert "`alice.goal = meet`" in sol.message and "distance(meet, bob.left)" in sol.message
