@@ -179,8 +179,7 @@ def _stage(mission: ir.Mission, agent, solved: dict[str, np.ndarray]) -> ir.Miss
     for d in mission.distances:
         a, ok_a = fixed_or(d.a)
         b, ok_b = fixed_or(d.b)
-        mine = [x for x in (d.a, d.b) if isinstance(x, ir.Ref) and x.name == agent.name]
-        if ok_a and ok_b and mine:
+        if ok_a and ok_b and (isinstance(a, ir.Ref) or isinstance(b, ir.Ref)):
             distances.append(d.model_copy(update={"a": a, "b": b}))
     objective = mission.objective
     if objective is not None:
@@ -207,6 +206,24 @@ def _stage(mission: ir.Mission, agent, solved: dict[str, np.ndarray]) -> ir.Miss
     )
 
 
+def _interfaces(mission: ir.Mission, agent, solved: dict[str, np.ndarray]) -> list[str]:
+    """`quantity = value` for each of the agent's points an earlier stage fixed."""
+    out = []
+    refs = [(f"{agent.name}.{q}", getattr(agent, q, None)) for q in _POINT_FIELDS]
+    for c in mission.couplings:
+        if c.lhs.name == agent.name:
+            refs.append((str(c.lhs), c.rhs))
+        elif isinstance(c.rhs, ir.Ref) and c.rhs.name == agent.name:
+            refs.append((str(c.rhs), c.lhs))
+    for mine, ref in refs:
+        if isinstance(ref, ir.Ref) and ref.name != agent.name:
+            key = ref.name if ref.quantity is None else f"{ref.name}.{ref.quantity}"
+            if key in solved:
+                where = ", ".join(f"{float(x):.4g}" for x in solved[key])
+                out.append(f"`{mine}` = `{ref}` = ({where})")
+    return out
+
+
 def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> MissionSolution:
     plan = Plan()
     solved: dict[str, np.ndarray] = {}
@@ -221,10 +238,15 @@ def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> Mis
         for key, v in part.times.items():
             times[key] = times.get(key, 0.0) + v
         if part.plan is None:
-            msg = (
-                f"stage {k + 1} of {len(mission.agents)} (`{agent.name}`) found no plan given "
-                f"the interfaces the earlier stages chose: {part.message}"
-            )
+            fixed_here = _interfaces(mission, agent, solved)
+            if fixed_here:
+                msg = (
+                    f"stage {k + 1} of {len(mission.agents)} (`{agent.name}`) found no plan with "
+                    f"the interfaces the earlier stages fixed: {', '.join(fixed_here)} "
+                    f"({part.status.value}); the joint strategy chooses them together"
+                )
+            else:
+                msg = f"stage {k + 1} of {len(mission.agents)} (`{agent.name}`): {part.message}"
             status = part.status if k == 0 else Status.INFEASIBLE
             if part.status is Status.TIME_LIMIT:
                 status = Status.TIME_LIMIT
@@ -356,8 +378,9 @@ def _agent_alone(mission: ir.Mission) -> str | None:
                         "its links cannot lie on that side while the tip is at the target "
                         "(move the target, or drop the instruction)"
                     )
+                goal = "its target" if isinstance(a, ir.ArmAgent) else f"`{a.object}`"
                 return (
-                    f"the {a.modality} `{a.name}` cannot reach its target with its links clear of "
+                    f"the {a.modality} `{a.name}` cannot reach {goal} with its links clear of "
                     "the obstacles (with the room its relaxed joint angles need), even alone: "
                     "move the target or the base, change the links, or give more `facets` "
                     "(each link may then be off its length by less, so it needs less room)"

@@ -18,7 +18,8 @@ def test_sequential_fails_where_the_first_stage_picks_a_bad_interface():
     mission = load_mission(MISSIONS / "uav_ik_handoff.m3p")
     seq = solve_mission(mission, strategy="sequential", time_limit=60)
     assert seq.status is Status.INFEASIBLE
-    assert "stage 2 of 2 (`arm`)" in seq.message
+    assert "stage 2 of 2 (`arm`) found no plan with the interfaces" in seq.message
+    assert "`arm.base` = `handoff` = (" in seq.message
     joint = solve_mission(mission, time_limit=60)
     assert joint.verified, joint.verdict.summary()
 
@@ -48,3 +49,13 @@ def test_cli_takes_the_strategy():
     )
     assert proc.returncode == 3, proc.stdout + proc.stderr
     assert "stage 2 of 2" in proc.stdout
+
+
+def test_sequential_keeps_a_distance_bound_on_a_shared_point():
+    """`distance(meet, (0, 1)) <= 1.5` names no agent: the first stage, which picks `meet`,
+    must still honour it."""
+    mission = load_mission(MISSIONS / "multi_uav_rendezvous.m3p")
+    seq = solve_mission(mission, strategy="sequential", time_limit=30)
+    assert seq.verified, seq.verdict.summary()
+    (bound,) = [c for c in seq.verdict.checks if c.name == "distance"]
+    assert bound.ok and bound.value <= 1.5 + 1e-6
