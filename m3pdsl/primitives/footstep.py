@@ -196,26 +196,43 @@ def add_footsteps(
     model.log_call("initialize_footstep_problem")
     fs = Footsteps(P, act, H, term, p_term, float(step_length), e, d_min, w, lo, hi)
 
-    i = np.arange(N)
-    _rows(
-        model,
-        f"{name}.assign",
-        [(np.broadcast_to(i[:, None], (N, R)), H.index, 1.0), (i, act.index, -1.0)],
-        N,
-        "==",
-        0.0,
-    )
-    add_membership(model, f"{name}.member", P.index[:, None, :], H, regions, lo, hi, big_m)
-    model.log_call("add_region_membership_constraints")
+    add_step_regions(model, name, P, act, H, regions, lo, hi, big_m)
 
-    _add_activity(model, name, fs)
+    add_activity(model, name, fs)
     model.log_call("add_trajectory_endpoint_constraints")
-    _add_transitions(model, name, fs, A_r, b_r)
+    add_transitions(model, name, fs, A_r, b_r)
     model.log_call("add_reachability_constraints")
     return fs
 
 
-def _add_activity(model: FlatModel, name: str, fs: Footsteps) -> None:
+def add_step_regions(
+    model: FlatModel,
+    name: str,
+    P: VarBlock,
+    active: VarBlock,
+    H: VarBlock,
+    regions: Sequence[Region],
+    lower,
+    upper,
+    big_m: float | None = None,
+) -> None:
+    """Each active step in exactly one region (`sum_r H[i, r] = a_i`) and inside it (big-M);
+    an inactive step is free of the regions."""
+    N, R = H.shape
+    i = np.arange(N)
+    _rows(
+        model,
+        f"{name}.assign",
+        [(np.broadcast_to(i[:, None], (N, R)), H.index, 1.0), (i, active.index, -1.0)],
+        N,
+        "==",
+        0.0,
+    )
+    add_membership(model, f"{name}.member", P.index[:, None, :], H, regions, lower, upper, big_m)
+    model.log_call("add_region_membership_constraints")
+
+
+def add_activity(model: FlatModel, name: str, fs: Footsteps) -> None:
     """Monotone activity, the terminal indicator of the last active step, and `p_term`."""
     N = fs.steps
     a, t, P, pt = fs.active.index, fs.terminal.index, fs.P.index, fs.p_term.index
@@ -259,7 +276,7 @@ def _add_activity(model: FlatModel, name: str, fs: Footsteps) -> None:
     )
 
 
-def _add_transitions(
+def add_transitions(
     model: FlatModel, name: str, fs: Footsteps, A_r: np.ndarray, b_r: np.ndarray
 ) -> None:
     """Per transition `i -> i+1`: reachability, lateral separation, and pinning when inactive."""

@@ -213,22 +213,22 @@ def add_chain(
         W = model.add_vars(f"{name}.W", (L, n, 3), lb=0.0, ub=1.0)
     model.log_call("initialize_kinematic_problem")
 
-    _add_forward_kinematics(model, name, P, U, lengths)
-    _add_sector_choice(model, name, Z)
+    add_forward_kinematics(model, name, P, U, lengths)
+    add_sector_choice(model, name, Z)
     if W is not None:
-        _add_rotation_hull(model, name, U, Z, W, tri)
+        add_rotation_hull(model, name, U, Z, W, tri)
     else:
-        _add_rotation_bigm(model, name, U, Z, n)
+        add_rotation_bigm(model, name, U, Z, n)
     if Q is not None:
-        _add_interpolation(model, name, P, Q)
+        add_interpolation(model, name, P, Q)
     model.log_call("add_kinematic_constraints")
 
     chain = Chain(P, U, Z, H, Q, W, tuple(float(x) for x in lengths), K, n)
-    _add_assignment(model, f"{name}.assign", H)
+    add_assignment(model, f"{name}.assign", H)
     margin = np.full(L * (K + 1) + 1, float(safety))
     if projection_clearance:
         margin += length_error_bound(n) * arc_lengths(lengths, K)
-    _add_subsegment_membership(model, f"{name}.member", chain, regions, lo, hi, margin, big_m)
+    add_subsegment_membership(model, f"{name}.member", chain, regions, lo, hi, margin, big_m)
     model.log_call("add_collision_free_constraints")
     return chain
 
@@ -248,7 +248,7 @@ def projection_shift_bound(links: Sequence[float], facets: int) -> float:
     return length_error_bound(facets) * float(np.sum(links))
 
 
-def _add_subsegment_membership(
+def add_subsegment_membership(
     model: FlatModel,
     name: str,
     chain: Chain,
@@ -291,7 +291,7 @@ def _add_subsegment_membership(
     )
 
 
-def _add_forward_kinematics(
+def add_forward_kinematics(
     model: FlatModel, name: str, P: VarBlock, U: VarBlock, lengths: np.ndarray
 ) -> None:
     """`P[i+1] - P[i] - l_i U[i] = 0`, one row per link and coordinate."""
@@ -310,7 +310,7 @@ def _add_forward_kinematics(
     )
 
 
-def _add_sector_choice(model: FlatModel, name: str, Z: VarBlock) -> None:
+def add_sector_choice(model: FlatModel, name: str, Z: VarBlock) -> None:
     L, n = Z.shape
     add_triplets(
         model,
@@ -324,7 +324,7 @@ def _add_sector_choice(model: FlatModel, name: str, Z: VarBlock) -> None:
     )
 
 
-def _add_rotation_hull(
+def add_rotation_hull(
     model: FlatModel, name: str, U: VarBlock, Z: VarBlock, W: VarBlock, tri: np.ndarray
 ) -> None:
     """`sum_j W[i, k, j] = Z[i, k]` and `U[i] = sum_{k, j} W[i, k, j] tri[k, j]`."""
@@ -359,7 +359,7 @@ def _add_rotation_hull(
     )
 
 
-def _add_rotation_bigm(model: FlatModel, name: str, U: VarBlock, Z: VarBlock, n: int) -> None:
+def add_rotation_bigm(model: FlatModel, name: str, U: VarBlock, Z: VarBlock, n: int) -> None:
     """The circumscribed polygon (`v_k . u <= 1` for all k) for every link, and per sector its
     chord and bounding rays with a tight M (the largest violation over all triangles' vertices)."""
     L = U.shape[0]
@@ -396,7 +396,7 @@ def _add_rotation_bigm(model: FlatModel, name: str, U: VarBlock, Z: VarBlock, n:
     )
 
 
-def _add_interpolation(model: FlatModel, name: str, P: VarBlock, Q: VarBlock) -> None:
+def add_interpolation(model: FlatModel, name: str, P: VarBlock, Q: VarBlock) -> None:
     """`Q[i, k] = (1 - t_k) P[i] + t_k P[i+1]`, `t_k = (k+1) / (samples+1)`."""
     L, K, _ = Q.shape
     t = np.arange(1, K + 1) / (K + 1)
@@ -418,7 +418,7 @@ def _add_interpolation(model: FlatModel, name: str, P: VarBlock, Q: VarBlock) ->
     )
 
 
-def _add_assignment(model: FlatModel, name: str, H: VarBlock) -> None:
+def add_assignment(model: FlatModel, name: str, H: VarBlock) -> None:
     n, R = H.shape
     add_triplets(
         model, name, np.repeat(np.arange(n), R), H.index.reshape(-1), np.ones(n * R), n, "==", 1.0
