@@ -3,7 +3,7 @@
 Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad usage or a file
 that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
 3 infeasible, 4 time limit without a solution, 5 a solution that fails verification, 6 solver
-error or a mission this build cannot lower.
+error or a mission this build cannot lower; `run-python` uses the same codes for a program.
 """
 
 from __future__ import annotations
@@ -291,6 +291,83 @@ def cmd_solvers(args) -> int:
     return EXIT_OK
 
 
+def cmd_run_python(args) -> int:
+    from m3pdsl.sandbox import format_result, run_program
+
+    if args.file == "-":
+        program = sys.stdin.read()
+    elif not Path(args.file).is_file():
+        raise _Usage(f"cannot read {args.file}: no such file")
+    else:
+        program = Path(args.file)
+    mission = None
+    if args.mission:
+        res, _ = _checked(args.mission)
+        if res is None:
+            return EXIT_MISSION_ERROR
+        mission = res.mission
+    try:
+        result = run_program(program, mission, args.time_limit, args.memory)
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise _Usage(f"cannot run {args.file}: {err}") from None
+    print(json.dumps(result, indent=2) if args.json else format_result(result, args.file))
+    ver = result.get("verification")
+    if result["status"] == "timeout":
+        return EXIT_TIME_LIMIT
+    if result["status"] != "ok":
+        return EXIT_SOLVER
+    if "infeasible" in (result["solve_status"] or ""):
+        return EXIT_INFEASIBLE
+    if ver is not None and not ver["ok"]:
+        return EXIT_VERIFY_FAILED
+    return EXIT_OK
+
+
+def _names(text: str | None) -> list[str] | None:
+    return None if text is None else [x.strip() for x in text.split(",") if x.strip()]
+
+
+def cmd_bench_generate(args) -> int:
+    from m3pdsl.bench.generate import generate_bench
+
+    try:
+        manifest = generate_bench(
+            args.out,
+            args.seed,
+            workers=args.workers,
+            limit=args.limit,
+            families=_names(args.families),
+            splits=_names(args.splits),
+            time_limit=args.time_limit,
+            gap=args.gap,
+            progress=sys.stderr.isatty(),
+        )
+    except ValueError as err:
+        raise _Usage(str(err)) from None
+    return EXIT_OK if not manifest["failed"] else EXIT_MISSION_ERROR
+
+
+def cmd_bench_oracle(args) -> int:
+    from m3pdsl.bench.oracle import report, run_oracle
+
+    if not Path(args.dir).is_dir():
+        raise _Usage(f"cannot read {args.dir}: no such folder")
+    try:
+        results = run_oracle(
+            args.dir,
+            args.split,
+            workers=args.workers,
+            time_limit=args.time_limit,
+            programs=args.programs,
+            progress=sys.stderr.isatty(),
+        )
+    except (ValueError, FileNotFoundError) as err:
+        raise _Usage(str(err)) from None
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    return EXIT_OK if report(results) else EXIT_MISSION_ERROR
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="m3p",
@@ -341,6 +418,60 @@ def build_parser() -> argparse.ArgumentParser:
         "out", metavar="OUT", help="OUT.lp or OUT.mps (HiGHS, SCIP and Gurobi read both)"
     )
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser(
+        "run-python",
+        help="run a Python program in the paper's format in a sandbox",
+        description="Run a program that calls the handbook's functions and CVXPY in a separate, "
+        "limited process (bubblewrap when it works here); report what it solved and, with "
+        "--mission, verify its plan against the mission.",
+        epilog="exit status: 0 ran (and verified, with --mission), 1 the mission has errors, "
+        "2 bad usage, 3 the program's solve was infeasible, 4 time limit, "
+        "5 verification failed or not possible, 6 the program failed (error, memory, killed)",
+    )
+    p.add_argument("file", metavar="PROGRAM", help="Python program (.py), or - for stdin")
+    p.add_argument("--mission", metavar="FILE", help="mission (.m3p) to verify the plan against")
+    p.add_argument("--time-limit", type=float, default=60.0, metavar="S", help="seconds")
+    p.add_argument("--memory", type=int, default=2048, metavar="MB", help="address space")
+    p.add_argument("--json", action="store_true", help="print the whole result as JSON")
+    p.set_defaults(func=cmd_run_python)
+
+    p = sub.add_parser("bench", help="generate LLMM3P Bench; re-solve it with the oracle")
+    bench = p.add_subparsers(dest="bench_command", required=True, metavar="BENCH_COMMAND")
+    q = bench.add_parser(
+        "generate",
+        help="generate the benchmark's samples, each solved and verified",
+        description="Write the paper's 1,316 samples (GRPO with its SFT subset, eval) and the "
+        "held-out difficulty splits as JSONL, with a manifest; resumes an interrupted run.",
+        epilog="exit status: 0 every sample made, 1 some sample had no acceptable draw, 2 bad usage",
+    )
+    q.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    q.add_argument("--seed", type=int, default=0, help="sample i depends on (seed, i) only")
+    q.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    q.add_argument("--limit", type=int, metavar="N", help="the first N samples of each split")
+    q.add_argument("--families", metavar="A,B", help="only these families (e.g. ik,multi-uav)")
+    q.add_argument("--splits", metavar="A,B", help="only these splits (grpo, eval, ood_...)")
+    q.add_argument(
+        "--time-limit", type=float, default=10.0, metavar="S", help="per reference solve"
+    )
+    q.add_argument("--gap", type=float, default=0.01, help="relative MIP gap of the references")
+    q.set_defaults(func=cmd_bench_generate)
+    q = bench.add_parser(
+        "oracle",
+        help="re-solve every sample; success rate per family",
+        epilog="exit status: 0 every sample as expected, 1 some sample not, 2 bad usage",
+    )
+    q.add_argument("dir", metavar="DIR", help="a folder `m3p bench generate` wrote")
+    q.add_argument("--split", help="one split file only (grpo, sft, eval, ood_...)")
+    q.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    q.add_argument("--time-limit", type=float, default=60.0, metavar="S", help="per solve")
+    q.add_argument(
+        "--programs",
+        action="store_true",
+        help="also run each reference program in the sandbox and verify its plan",
+    )
+    q.add_argument("--json", metavar="OUT.json", help="write the per-sample results")
+    q.set_defaults(func=cmd_bench_oracle)
 
     p = sub.add_parser("solvers", help="list the solvers this machine has and what each can do")
     p.add_argument("--format", choices=("text", "json"), default="text")
