@@ -128,8 +128,8 @@ def add_crossings(
     ]
     le_from, le_to, ge_both = ([], [], []), ([], [], []), ([], [], [])
     row = 0
-    for e, (ps, qs) in enumerate(sets):
-        for a in range(n):
+    for a in range(n):
+        for e, (ps, qs) in enumerate(sets):
             x = X.index[a, e]
             hp, hq = H.index[a, ps], H.index[a + 1, qs]
             for (rows, cols, vals), hcols in ((le_from, hp), (le_to, hq)):
