@@ -276,6 +276,20 @@ def _child_env(workdir: Path) -> dict[str, str]:
     }
 
 
+def _hidden_by_tmpfs() -> list[str]:
+    """What the child needs that lives under /tmp or /var/tmp (a virtual environment or a clone
+    there, as in CI): the fresh tmpfs would hide it, so it is bound back read-only."""
+    import m3pdsl
+
+    need = {sys.prefix, sys.base_prefix, str(Path(sys.executable).resolve().parent)}
+    need.add(str(Path(m3pdsl.__file__).resolve().parents[1]))
+    out: list[str] = []
+    for p in sorted(need):
+        if p.startswith(("/tmp/", "/var/tmp/")) and Path(p).exists():
+            out += ["--ro-bind", p, p]
+    return out
+
+
 def _bwrap_prefix(workdir: Path) -> list[str]:
     wd = str(workdir)
     return [
@@ -298,6 +312,7 @@ def _bwrap_prefix(workdir: Path) -> list[str]:
         "/tmp",
         "--tmpfs",
         "/var/tmp",
+        *_hidden_by_tmpfs(),
         "--bind",
         wd,
         wd,
