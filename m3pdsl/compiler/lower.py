@@ -210,10 +210,13 @@ def lower(mission: ir.Mission) -> Lowered:
     seeds = [list(map(float, v)) for v in fixed.values()]
     blocked = obs_list + list(objects.values())
     n_regions = disc.regions or max(4, 2 * len(blocked) + 4)
-    regions = safe_regions(
-        lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
-    )
-    model.log_call("generate_iris_regions")
+    regions: list[Region] = []
+    # a hand alone picks contacts on its object: nothing moves through free space
+    if mission.points or any(not isinstance(a, ir.FingersAgent) for a in mission.agents):
+        regions = safe_regions(
+            lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
+        )
+        model.log_call("generate_iris_regions")
     chain_regions = None
     if holding:
         held = {mission.agent(g).object for g in holding.values()}
