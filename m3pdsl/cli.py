@@ -4,6 +4,7 @@ Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad us
 that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
 3 infeasible, 4 time limit without a solution, 5 a solution that fails verification, 6 solver
 error or a mission this build cannot lower; `run-python` uses the same codes for a program.
+`eval` exits 0 when its run completes, whatever the scores, and 2 on bad usage.
 """
 
 from __future__ import annotations
@@ -368,6 +369,72 @@ def cmd_bench_oracle(args) -> int:
     return EXIT_OK if report(results) else EXIT_MISSION_ERROR
 
 
+def cmd_eval(args) -> int:
+    import os
+
+    from m3pdsl.bench.oracle import load_samples
+    from m3pdsl.evaluate.generators import GeneratorError, make_generator
+    from m3pdsl.evaluate.harness import evaluate
+    from m3pdsl.evaluate.report import markdown, write_report
+
+    if not Path(args.bench).is_dir():
+        raise _Usage(f"cannot read {args.bench}: no such folder")
+    try:
+        samples = load_samples(args.bench, args.split)
+        examples = load_samples(args.bench, "sft")[: args.shots] if args.shots else []
+    except (ValueError, FileNotFoundError) as err:
+        raise _Usage(str(err)) from None
+    if args.shots and len(examples) < args.shots:
+        raise _Usage(f"{args.bench}/sft.jsonl has {len(examples)} samples, --shots {args.shots}")
+    if args.families:
+        wanted = set(_names(args.families))
+        samples = [s for s in samples if s["family"] in wanted]
+    if not samples:
+        raise _Usage(f"no samples in {args.bench} split {args.split}")
+    api_key = None
+    if args.api_key_env:
+        api_key = os.environ.get(args.api_key_env)
+        if not api_key:
+            raise _Usage(f"${args.api_key_env} is not set")
+    try:
+        generator = make_generator(
+            args.model,
+            args.format,
+            api_key=api_key,
+            served_model=args.served_model,
+            grammar=args.grammar,
+            max_new_tokens=args.max_new_tokens,
+            temperature=args.temperature,
+            top_p=args.top_p,
+            seed=args.seed,
+            batch_size=args.batch_size,
+            concurrency=args.concurrency,
+        )
+        result = evaluate(
+            samples,
+            generator,
+            args.format,
+            workers=args.workers,
+            time_limit=args.time_limit,
+            timeout=args.timeout,
+            limit=args.limit,
+            progress=sys.stderr.isatty(),
+            examples=examples,
+            environment=not args.no_environment,
+        )
+    except (GeneratorError, ValueError) as err:
+        raise _Usage(str(err)) from None
+    result.config["bench"] = str(args.bench)
+    result.config["split"] = args.split
+    paths = write_report(result, args.out)
+    if args.json:
+        print(json.dumps(result.metrics, indent=2, default=str))
+    else:
+        print(markdown(result), end="")
+        print(f"written: {paths['json']}, {paths['markdown']}, {paths['chart']}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="m3p",
@@ -472,6 +539,55 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.add_argument("--json", metavar="OUT.json", help="write the per-sample results")
     q.set_defaults(func=cmd_bench_oracle)
+
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a model on the bench: API / Exec / SR per family, failure modes",
+        description="Ask a model for each sample's answer (a local model folder, a PEFT adapter, "
+        "an OpenAI-compatible endpoint such as vLLM, or the oracle's reference answers), score "
+        "the answers with real solves (per-answer time limits; an answer that crashes or loops "
+        "scores 0) and write results.json, results.md and per_family.png into --out. An answer "
+        "without the <think>/<code> schema is asked for once more, as in the paper.",
+        epilog="exit status: 0 the run completed (whatever the scores), 2 bad usage, a missing "
+        "bench or model folder, a model that cannot be loaded, or an unreachable endpoint",
+    )
+    p.add_argument(
+        "--model",
+        required=True,
+        metavar="oracle|DIR|URL",
+        help="`oracle`, a model or adapter folder, or an http(s):// OpenAI-compatible endpoint",
+    )
+    p.add_argument(
+        "--bench", required=True, metavar="DIR", help="a folder `m3p bench generate` wrote"
+    )
+    p.add_argument("--split", default="eval", help="split file (default eval)")
+    p.add_argument("--format", choices=("dsl", "python"), default="dsl", help="answer format")
+    p.add_argument("--families", metavar="A,B", help="only these families")
+    p.add_argument("--limit", type=int, metavar="N", help="the first N samples only")
+    p.add_argument("--shots", type=int, default=0, metavar="K", help="in-context examples (sft)")
+    p.add_argument("--no-environment", action="store_true", help="leave the ENVIRONMENT block out")
+    p.add_argument("--workers", type=int, default=2, help="scoring processes (default 2)")
+    p.add_argument("--time-limit", type=float, default=30.0, metavar="S", help="per solve")
+    p.add_argument(
+        "--timeout", type=float, metavar="S", help="per scoring, wall clock (default 2*limit+30)"
+    )
+    p.add_argument(
+        "--grammar",
+        action="store_true",
+        help="constrain decoding to the answer grammar (dsl only; an endpoint gets it in "
+        "vLLM's structured_outputs field, and answers it did not constrain are flagged)",
+    )
+    p.add_argument("--api-key-env", metavar="VAR", help="the endpoint's API key is in $VAR")
+    p.add_argument("--served-model", metavar="NAME", help="model name at the endpoint")
+    p.add_argument("--max-new-tokens", type=int, default=2048, metavar="N", help="per answer")
+    p.add_argument("--temperature", type=float, default=0.0, help="0: greedy (default)")
+    p.add_argument("--top-p", type=float, default=1.0, help="nucleus sampling")
+    p.add_argument("--seed", type=int, default=0, help="sampling seed")
+    p.add_argument("--batch-size", type=int, metavar="N", help="answers generated at a time")
+    p.add_argument("--concurrency", type=int, default=4, help="parallel requests to an endpoint")
+    p.add_argument("--out", default="eval_results", metavar="DIR", help="output folder")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("solvers", help="list the solvers this machine has and what each can do")
     p.add_argument("--format", choices=("text", "json"), default="text")

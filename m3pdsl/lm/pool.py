@@ -69,9 +69,16 @@ class KillablePool:
         proc.start()
         child.close()
         # a task's clock starts once its worker is up: a spawn on a busy machine takes seconds
-        if not parent.poll(STARTUP_S) or parent.recv() != "ready":
+        try:
+            ready = parent.poll(STARTUP_S) and parent.recv() == "ready"
+        except (EOFError, OSError):  # it died while starting (an import failed, say)
+            ready = False
+        if not ready:
             proc.kill()
-            raise RuntimeError(f"a pool worker did not start within {STARTUP_S:g} s")
+            raise RuntimeError(
+                f"a pool worker did not start within {STARTUP_S:g} s "
+                f"(exit code {proc.exitcode}); is the caller's main module import-safe?"
+            )
         return _Worker(proc, parent)
 
     def _kill(self, w: _Worker) -> None:

@@ -1,0 +1,195 @@
+"""The evaluation harness: prompts in, answers from a generator, scores from real solves.
+
+Answers are generated in batches; each batch is scored (`m3pdsl.lm.pool.score_many`: spawned
+processes, a wall-clock limit per answer, a crashing or looping answer scored 0 without stopping
+the run) in a background thread while the next batch is generated, so a remote endpoint or a
+local model and the solver work at the same time. One warm pool serves every batch.
+
+`evaluate` returns an `EvalResult`: one record per sample (its score, the answer text and how
+the answer was made) and the metrics of `m3pdsl.evaluate.metrics`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from m3pdsl.evaluate.generators import Answer, Generator
+from m3pdsl.evaluate.metrics import compute_metrics
+from m3pdsl.lm.pool import KillablePool, score_many
+from m3pdsl.lm.prompt import messages, target, user_message
+
+
+@dataclass
+class EvalResult:
+    records: list[dict[str, Any]]
+    metrics: dict[str, Any]
+    config: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "config": self.config,
+            "metrics": self.metrics,
+            "warnings": self.warnings,
+            "records": self.records,
+        }
+
+
+def build_messages(
+    sample: dict,
+    fmt: str = "dsl",
+    examples: Sequence[dict] = (),
+    *,
+    environment: bool = True,
+    system: str | None = None,
+) -> list[dict[str, str]]:
+    """The sample's chat turns, with `examples` as worked (user, assistant) turns before it:
+    the paper's baselines get one in-context example "for format alignment"."""
+    turns = messages(sample, fmt, environment=environment, system=system)
+    shots: list[dict[str, str]] = []
+    for ex in examples:
+        shots.append({"role": "user", "content": user_message(ex, environment)})
+        shots.append({"role": "assistant", "content": target(ex, fmt)})
+    return turns[:-1] + shots + turns[-1:]
+
+
+def _record(score: dict, answer: Answer) -> dict[str, Any]:
+    rec = dict(score)
+    rec["answer"] = answer.text
+    rec["attempts"] = answer.attempts
+    rec["finish_reason"] = answer.finish_reason
+    rec["grammar_ignored"] = answer.grammar_ignored
+    rec["gen_error"] = answer.error
+    rec["gen_time_s"] = round(answer.time_s, 3)
+    rec["prompt_tokens"] = answer.prompt_tokens
+    rec["completion_tokens"] = answer.completion_tokens
+    return rec
+
+
+def evaluate(
+    samples: Sequence[dict],
+    generator: Generator,
+    fmt: str = "dsl",
+    *,
+    workers: int = 2,
+    time_limit: float = 30.0,
+    timeout: float | None = None,
+    limit: int | None = None,
+    progress: bool = True,
+    batch_size: int | None = None,
+    examples: Sequence[dict] = (),
+    environment: bool = True,
+    system: str | None = None,
+    pool: KillablePool | None = None,
+) -> EvalResult:
+    """Generate and score an answer for each sample (the first `limit`). `time_limit` is the
+    solver's, `timeout` (default `2 * time_limit + 30`) the wall-clock limit of one scoring.
+    Pass a `pool` to keep its workers warm across runs (it is left open; `workers` is then
+    its size)."""
+    if generator.grammar and fmt != "dsl":
+        raise ValueError("the answer grammar constrains missions: use fmt='dsl' with it")
+    todo = list(samples if limit is None else samples[:limit])
+    size = batch_size or generator.batch_size
+    scoring_limit = timeout if timeout is not None else 2 * time_limit + 30
+    records: list[dict[str, Any]] = []
+    warned: list[str] = []
+    bars = _bars(len(todo), progress)
+    t0 = time.perf_counter()
+    gen_s = 0.0
+    own_pool = pool is None and bool(todo)
+    if own_pool:
+        pool = KillablePool(workers, scoring_limit)
+    scorer = ThreadPoolExecutor(1, thread_name_prefix="m3p-score")
+    pending: list[tuple[Future, list[Answer]]] = []
+
+    def collect(done: tuple[Future, list[Answer]]) -> None:
+        fut, answers = done
+        scores = fut.result()
+        records.extend(_record(s, a) for s, a in zip(scores, answers, strict=True))
+        if bars:
+            bars[1].update(len(answers))
+
+    try:
+        for start in range(0, len(todo), size):
+            batch = todo[start : start + size]
+            prompts = [
+                build_messages(s, fmt, examples, environment=environment, system=system)
+                for s in batch
+            ]
+            g0 = time.perf_counter()
+            answers = generator.complete(prompts, batch)
+            gen_s += time.perf_counter() - g0
+            if bars:
+                bars[0].update(len(batch))
+            if generator.grammar and not warned and any(a.grammar_ignored for a in answers):
+                msg = (
+                    "the endpoint returned answers the grammar does not allow: it ignored the "
+                    "grammar (structured_outputs) field; those answers are flagged grammar_ignored"
+                )
+                warned.append(msg)
+                print(f"m3p eval: warning: {msg}", file=sys.stderr)
+            jobs = [(s, a.text) for s, a in zip(batch, answers, strict=True)]
+            fut = scorer.submit(
+                score_many,
+                jobs,
+                fmt,
+                workers=workers,
+                time_limit=time_limit,
+                timeout=scoring_limit,
+                pool=pool,
+            )
+            # at most one batch is scored while the next one is generated
+            while pending:
+                collect(pending.pop(0))
+            pending.append((fut, answers))
+        while pending:
+            collect(pending.pop(0))
+    finally:
+        scorer.shutdown(wait=True, cancel_futures=True)
+        if own_pool and pool is not None:
+            pool.close()
+        for bar in bars:
+            bar.close()
+    metrics = compute_metrics(records)
+    metrics["time_s"] = {
+        "total": round(time.perf_counter() - t0, 2),
+        "generation": round(gen_s, 2),
+        "scoring_mean": round(sum(r["time_s"] for r in records) / max(1, len(records)), 3),
+    }
+    errors = metrics["generation"]["errors"]
+    if errors:
+        first = next(r["gen_error"] for r in records if r.get("gen_error"))
+        warned.append(f"{errors} generation request(s) failed (first: {first}); scored as empty")
+    splits = sorted({str(s.get("split")) for s in todo})
+    config = {
+        "split": splits[0] if len(splits) == 1 else ",".join(splits),
+        "format": fmt,
+        "n": len(todo),
+        "workers": workers,
+        "time_limit": time_limit,
+        "timeout": scoring_limit,
+        "batch_size": size,
+        "shots": len(examples),
+        "environment": environment,
+        **generator.describe(),
+    }
+    return EvalResult(records, metrics, config, warned)
+
+
+def _bars(total: int, progress: bool) -> list:
+    if not progress or not total:
+        return []
+    from tqdm import tqdm
+
+    return [
+        tqdm(total=total, desc="generating", unit="answer", position=0),
+        tqdm(total=total, desc="scoring", unit="answer", position=1),
+    ]
+
+
+__all__ = ["EvalResult", "build_messages", "evaluate"]
