@@ -26,7 +26,12 @@ Limits on the runner (`resource.setrlimit`): RLIMIT_AS (memory), RLIMIT_CPU (tim
 of CPU), RLIMIT_FSIZE (64 MiB per file), RLIMIT_NOFILE (1024), RLIMIT_CORE (0), RLIMIT_NPROC
 (the user's current tasks + 256; not set for root, whom the kernel exempts from it). The
 supervisor also kills everything when the program has more than 64 live processes (a fork
-bomb, caught by polling /proc every 0.1 s: best effort).
+bomb, caught by polling /proc every 0.1 s: best effort), and the runner's guard refuses to
+start more than 256 processes in all (`MAX_SPAWNS`: every `os.fork`, `subprocess` and
+`posix_spawn` of the runner and of the processes it forked, counted in memory they share), so
+a Python fork bomb (`while True: os.fork()`) stops there even for root, whom no RLIMIT_NPROC
+holds, long before it could take the machine's process ids; a program started by exec (a shell
+fork bomb) is not counted.
 
 What holds in each mode (`result["isolation"]`):
 
@@ -48,7 +53,11 @@ What holds in each mode (`result["isolation"]`):
   namespace (root with CAP_SYS_ADMIN) it does so for the runner, and `result["network"]` is
   `"namespace"`; otherwise it is `"guard"` and only the Python-level block holds.
 
-The guard is installed in both modes, so a program sees the same refusals in either.
+The guard is installed in both modes, so a program sees the same refusals in either: besides
+the writes and sockets above, shell command lines (`os.system`, `os.popen`, `subprocess` with
+`shell=True`: in rlimits mode a shell would run unconfined, as the user) and more than
+`MAX_SPAWNS` processes. Only the runner writes the report (a forked child that ends, or fails,
+exits without it).
 Environment: cwd, HOME and TMPDIR are the working directory; the environment is otherwise
 rebuilt from scratch (PATH, a PYTHONPATH that finds this package, one thread per BLAS).
 
@@ -139,6 +148,7 @@ CALL_LOG_LIMIT = 10_000  # entries of the call log kept
 FILE_SIZE_LIMIT = 64 * 1024 * 1024
 OPEN_FILES_LIMIT = 1024
 MAX_PROCESSES = 64
+MAX_SPAWNS = 4 * MAX_PROCESSES  # processes the program may start in all (the guard's count)
 STARTUP_GRACE_S = 20.0  # the parent's margin over the time limit before it kills the supervisor
 
 _PR_SET_CHILD_SUBREAPER = 36
@@ -181,6 +191,7 @@ def run_program(
             "memory_mb": int(memory_mb),
             "netns": mode == "rlimits",
             "max_processes": MAX_PROCESSES,
+            "max_spawns": MAX_SPAWNS,
         }
         (workdir / CONFIG_FILE).write_text(json.dumps(config))
         cmd = [
@@ -1095,8 +1106,12 @@ def _kill_descendants() -> int:
 # the runner (runs the untrusted program in its own process)
 
 
-def _install_guard(workdir: str) -> None:
-    """An audit hook that refuses Python-level writes outside `workdir` and network sockets."""
+def _install_guard(workdir: str, max_spawns: int = MAX_SPAWNS) -> None:
+    """An audit hook that refuses Python-level writes outside `workdir`, network sockets,
+    shell command lines (`os.system`, `os.popen`, `subprocess` with `shell=True`), and starting
+    more than `max_spawns` processes in all (forks and spawns of the runner and of its forked
+    children, counted in memory they share)."""
+    import mmap
     import socket as _socket_module
 
     root = os.path.realpath(workdir)
@@ -1130,8 +1145,11 @@ def _install_guard(workdir: str) -> None:
         "socket.gethostbyaddr",
         "socket.getnameinfo",
     }
-    watched = {"open", "socket.__new__", "os.symlink", *one_path, *two_paths, *network}
+    spawning = {"os.fork", "os.forkpty", "os.posix_spawn", "subprocess.Popen"}
+    watched = {"open", "socket.__new__", "os.symlink", "os.system"}
+    watched |= {*one_path, *two_paths, *network, *spawning}
     realpath, join, getcwd, fspath = os.path.realpath, os.path.join, os.getcwd, os.fspath
+    spawned = mmap.mmap(-1, 8)  # MAP_SHARED: one count for the runner and its forked children
 
     def inside(path, dir_fd=None) -> bool:
         if isinstance(path, int):
@@ -1155,10 +1173,24 @@ def _install_guard(workdir: str) -> None:
     def refuse(what: str) -> None:
         raise PermissionError(f"m3p sandbox: {what} is not allowed here")
 
+    def spawn(event: str, args: tuple) -> None:
+        if event == "subprocess.Popen":
+            executable, argv = args[0], args[1]
+            if isinstance(argv, list) and argv[:2] == ["/bin/sh", "-c"] and executable == argv[0]:
+                refuse("running a shell command line (subprocess with shell=True)")
+        n = int.from_bytes(spawned[:8], "little") + 1
+        spawned[:8] = n.to_bytes(8, "little")
+        if n > max_spawns:
+            refuse(f"starting more than {max_spawns} processes")
+
     def hook(event: str, args: tuple) -> None:
         if event not in watched:
             return
-        if event == "open":
+        if event == "os.system":
+            refuse("running a shell command (os.system)")
+        elif event in spawning:
+            spawn(event, args)
+        elif event == "open":
             path, mode, flags = args
             writing = (mode is not None and any(c in mode for c in "wax+")) or (
                 mode is None and isinstance(flags, int) and flags & write_flags
@@ -1183,6 +1215,11 @@ def _install_guard(workdir: str) -> None:
                     refuse(f"{event} on {p!r} (outside the sandbox's working directory)")
 
     sys.addaudithook(hook)
+
+    def popen(cmd, *args, **kwargs):
+        refuse(f"running a shell command (os.popen {cmd!r})")
+
+    os.popen = popen
 
 
 class _Recorder:
@@ -1316,7 +1353,8 @@ def _run(config_path: str) -> int:
     cfg = json.loads(Path(config_path).read_text())
     workdir = cfg["workdir"]
     reserve = bytearray(8 << 20)
-    _install_guard(workdir)
+    runner = os.getpid()
+    _install_guard(workdir, int(cfg.get("max_spawns", MAX_SPAWNS)))
     report: dict[str, Any] = {
         "version": 1,
         "error": None,
@@ -1376,6 +1414,10 @@ def _run(config_path: str) -> int:
             }
     except BaseException as err:
         reserve = None
+        if os.getpid() != runner:  # a forked child failed (a fork bomb's, by the hundred)
+            with contextlib.suppress(BaseException):
+                os.write(2, f"{type(err).__name__} in process {os.getpid()}: {err}\n".encode())
+            os._exit(1)
         exit_code = 1
         report["memory"] = isinstance(err, MemoryError)
         report["error"] = {
@@ -1386,6 +1428,8 @@ def _run(config_path: str) -> int:
         with contextlib.suppress(MemoryError):
             traceback.print_exception(err)
     del reserve
+    if os.getpid() != runner:  # a process the program forked: the runner writes the report
+        os._exit(exit_code)
     report["solves"] = [dict(s, solution=_nan_to_none(s["solution"])) for s in rec.solves]
     report["call_log"] = _handbook_call_log()[:CALL_LOG_LIMIT]
     sys.stdout.flush()

@@ -45,6 +45,7 @@ from m3pdsl.handbook.geometry import (
     vec,
 )
 from m3pdsl.handbook.session import (
+    PHASES,
     Agent,
     HandbookError,
     HandbookWarning,
@@ -134,19 +135,20 @@ def _equate(s: Session, name: str, cols: np.ndarray, value: Any, what: str) -> l
     if value is None:
         return []
     cols = np.asarray(cols, np.int64).reshape(-1)
-    if _is_expr(value):
-        if value.size != cols.size:
-            raise HandbookError(f"{what} has {value.size} entries, expected {cols.size}")
-        vcols = s.columns(value)
-        if vcols is not None:
-            add_equal(s.model, s.row_name(name), cols, vcols)
-            return []
-        flat = value if value.ndim == 1 else cp.reshape(value, (value.size,), order="C")
-        return [s.selection(cols) == flat]
-    v = vec(value, what)
-    if v.size != cols.size:
-        raise HandbookError(f"{what} has {v.size} coordinates, expected {cols.size}")
-    add_fixed(s.model, s.row_name(name), cols, v)
+    with s.placed(PHASES["couplings"]):
+        if _is_expr(value):
+            if value.size != cols.size:
+                raise HandbookError(f"{what} has {value.size} entries, expected {cols.size}")
+            vcols = s.columns(value)
+            if vcols is not None:
+                add_equal(s.model, s.row_name(name), cols, vcols)
+                return []
+            flat = value if value.ndim == 1 else cp.reshape(value, (value.size,), order="C")
+            return [s.selection(cols) == flat]
+        v = vec(value, what)
+        if v.size != cols.size:
+            raise HandbookError(f"{what} has {v.size} coordinates, expected {cols.size}")
+        add_fixed(s.model, s.row_name(name), cols, v)
     return []
 
 
@@ -373,6 +375,34 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     m = s.model
     tri = ik.sector_triangles(facets)
     ubox = np.abs(tri).reshape(-1, 2).max(axis=0)
+    group = s.counts()
+    with s.placed(PHASES["agent"], group, _ROLE["chain"]):
+        P, U, Z, Q = _chain_variables(s, name, lengths, facets, K, lo, hi, ubox)
+    with s.placed(PHASES["agent"], group, _ROLE["rotation"]):
+        W = m.add_vars(f"{name}.W", (L, facets, 3), lb=0.0, ub=1.0)
+    chain = ik.Chain(P, U, Z, None, Q, W, tuple(float(x) for x in lengths), K, facets)  # type: ignore[arg-type]
+    pivots, rotations = s.var(P), s.var(U)
+    collision = s.var(Q) if Q is not None else pivots
+    var_dict = {
+        "pivots": pivots,
+        "rotations": rotations,
+        "collision_points": collision,
+        "sectors": s.var(Z),
+    }
+    data = {"chain": chain, "lower": lo, "upper": hi, "base": b, "group": group}
+    agent = Agent(name, kind, var_dict, data)
+    s.add_agent(agent, [blk for blk in (P, U, Z, Q, W) if blk is not None])
+    return agent, pivots, rotations, collision, var_dict
+
+
+_ROLE = {"chain": 0, "regions": 1, "rotation": 2, "selection": 3, "wrench": 4, "held": 5, "tip": 6}
+"""A chain's and a gripper's blocks in the order `m3pdsl.primitives.ik.add_chain` and the
+lowering of a hand write them (see `Session.placed`)."""
+
+
+def _chain_variables(s: Session, name: str, lengths, facets: int, K: int, lo, hi, ubox):
+    L = lengths.size
+    m = s.model
     P = m.add_vars(
         f"{name}.P",
         (L + 1, 2),
@@ -396,19 +426,7 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
             lb=np.broadcast_to(lo, (L, K, 2)),
             ub=np.broadcast_to(hi, (L, K, 2)),
         )
-    W = m.add_vars(f"{name}.W", (L, facets, 3), lb=0.0, ub=1.0)
-    chain = ik.Chain(P, U, Z, None, Q, W, tuple(float(x) for x in lengths), K, facets)  # type: ignore[arg-type]
-    pivots, rotations = s.var(P), s.var(U)
-    collision = s.var(Q) if Q is not None else pivots
-    var_dict = {
-        "pivots": pivots,
-        "rotations": rotations,
-        "collision_points": collision,
-        "sectors": s.var(Z),
-    }
-    agent = Agent(name, kind, var_dict, {"chain": chain, "lower": lo, "upper": hi, "base": b})
-    s.add_agent(agent, [blk for blk in (P, U, Z, Q, W) if blk is not None])
-    return agent, pivots, rotations, collision, var_dict
+    return P, U, Z, Q
 
 
 @api
@@ -442,7 +460,9 @@ def initialize_grasp_problem(
             if cand is not None
             else sample_boundary(obj["shape"], default_resolution(obj["shape"]))
         )
-        hand = _add_selection(s, "grasp", contacts, obj["shape"], DEFAULT_GRASP_FINGERS)
+        hand = _add_selection(
+            s, "grasp", contacts, obj["shape"], DEFAULT_GRASP_FINGERS, agent.data["group"]
+        )
         hand.data["chain_agent"] = agent.name
         agent.data["hand"] = hand.name
         var_dict.update(
@@ -502,18 +522,28 @@ def initialize_footstep_problem(
     return var_dict["positions"], var_dict["H"], var_dict
 
 
-def _add_selection(s: Session, kind: str, contacts: Contacts, shape, count: int) -> Agent:
-    """A contact selection through the primitive; its rows wait for the API calls that own them."""
+def _add_selection(
+    s: Session,
+    kind: str,
+    contacts: Contacts,
+    shape,
+    count: int,
+    group: tuple[int, int] | None = None,
+) -> Agent:
+    """A contact selection through the primitive; its rows wait for the API calls that own them.
+    `group` places its blocks with a gripper's chain (default: a group of its own)."""
     name = s.fresh("fingers" if kind == "fingers" else "hand")
     nv, nc = len(s.model.var_blocks), len(s.model.constraint_blocks)
+    group = (nv, nc) if group is None else group
     if count < 1 or count > len(contacts):
         raise HandbookError(
             f"cannot select {count} contacts out of {len(contacts)} candidates: give a finer "
             "delta to sample_finger_contact_candidates"
         )
-    sel = grasp.add_contact_selection(
-        s.model, name, contacts, count, "fingers" if kind == "fingers" else "gripper"
-    )
+    with s.placed(PHASES["agent"], group, _ROLE["selection"]):
+        sel = grasp.add_contact_selection(
+            s.model, name, contacts, count, "fingers" if kind == "fingers" else "gripper"
+        )
     rows = s.since(nc)
     position = [b.name for b in rows if b.name == f"{name}.position"]
     parked = {
@@ -527,7 +557,14 @@ def _add_selection(s: Session, kind: str, contacts: Contacts, shape, count: int)
         "contacts": s.var(sel.X),
         "radius": radius,
     }
-    data = {"selection": sel, "shape": shape, "radius": radius, "rho": None, "tied": False}
+    data = {
+        "selection": sel,
+        "shape": shape,
+        "radius": radius,
+        "rho": None,
+        "tied": False,
+        "group": group,
+    }
     agent = Agent(name, "fingers", var_dict, data, parked)
     s.add_agent(agent, s.model.var_blocks[nv:])
     return agent
@@ -678,16 +715,17 @@ def add_region_membership_constraints(
                 big_m,
             )
             continue
-        cols = s.columns(c)
-        if cols is None:
-            raise HandbookError("C must be a variable (or an index of one) holding points")
-        dim = regions[0].dim
-        if cols.size % (Hblk.shape[0] * dim):
-            raise HandbookError(
-                f"C has {cols.size} entries: not {Hblk.shape[0]} groups of {dim}-D points"
-            )
-        pts = cols.reshape(Hblk.shape[0], -1, dim)
-        add_membership(s.model, _scope(s, "points.member"), pts, Hblk, regions, lo, hi, big_m)
+        with s.placed(PHASES["points"]):
+            cols = s.columns(c)
+            if cols is None:
+                raise HandbookError("C must be a variable (or an index of one) holding points")
+            dim = regions[0].dim
+            if cols.size % (Hblk.shape[0] * dim):
+                raise HandbookError(
+                    f"C has {cols.size} entries: not {Hblk.shape[0]} groups of {dim}-D points"
+                )
+            pts = cols.reshape(Hblk.shape[0], -1, dim)
+            add_membership(s.model, _scope(s, "points.member"), pts, Hblk, regions, lo, hi, big_m)
     return _emit(s, n0)
 
 
@@ -716,33 +754,37 @@ def add_collision_free_constraints(
         chain: ik.Chain = agent.data["chain"]
         L, K = chain.num_links, chain.samples
         base = _scope(s, f"{agent.name}.collision")
-        H = s.model.add_vars(
-            f"{base}.H", (L * (K + 1), len(regions)), kind="binary", quantity=f"{base}.regions"
-        )
+        group = agent.data["group"]
+        with s.placed(PHASES["agent"], group, _ROLE["regions"]):
+            H = s.model.add_vars(
+                f"{base}.H", (L * (K + 1), len(regions)), kind="binary", quantity=f"{base}.regions"
+            )
         s.claim(agent, H)
         chain = dataclasses.replace(chain, H=H)
         agent.data["chain"] = chain
-        ik.add_assignment(s.model, f"{base}.assign", H)
-        margin = np.full(L * (K + 1) + 1, float(safety))
-        if projection_clearance:
-            margin += ik.length_error_bound(chain.facets) * ik.arc_lengths(chain.links, K)
-        ik.add_subsegment_membership(
-            s.model, f"{base}.member", chain, regions, lo, hi, margin, big_M
-        )
+        with s.placed(PHASES["agent"], group, _ROLE["chain"]):
+            ik.add_assignment(s.model, f"{base}.assign", H)
+            margin = np.full(L * (K + 1) + 1, float(safety))
+            if projection_clearance:
+                margin += ik.length_error_bound(chain.facets) * ik.arc_lengths(chain.links, K)
+            ik.add_subsegment_membership(
+                s.model, f"{base}.member", chain, regions, lo, hi, margin, big_M
+            )
         agent.var_dict["H"] = s.var(H)
         return _emit(s, n0)
-    cols = s.columns(points)
-    if cols is None:
-        raise HandbookError("points must be a variable (or an index of one) holding points")
-    dim = regions[0].dim
-    if cols.size % dim:
-        raise HandbookError(f"points has {cols.size} entries: not {dim}-D points")
-    pts = cols.reshape(-1, 1, dim)
-    lo, hi = _workspace(s, "add_collision_free_constraints on free points")
-    base = _scope(s, "points.collision")
-    H = s.model.add_vars(f"{base}.H", (pts.shape[0], len(regions)), kind="binary")
-    add_assignment(s.model, f"{base}.assign", H)
-    add_membership(s.model, f"{base}.member", pts, H, regions, lo, hi, big_M)
+    with s.placed(PHASES["points"]):
+        cols = s.columns(points)
+        if cols is None:
+            raise HandbookError("points must be a variable (or an index of one) holding points")
+        dim = regions[0].dim
+        if cols.size % dim:
+            raise HandbookError(f"points has {cols.size} entries: not {dim}-D points")
+        pts = cols.reshape(-1, 1, dim)
+        lo, hi = _workspace(s, "add_collision_free_constraints on free points")
+        base = _scope(s, "points.collision")
+        H = s.model.add_vars(f"{base}.H", (pts.shape[0], len(regions)), kind="binary")
+        add_assignment(s.model, f"{base}.assign", H)
+        add_membership(s.model, f"{base}.member", pts, H, regions, lo, hi, big_M)
     return _emit(s, n0)
 
 
@@ -775,6 +817,12 @@ def add_spatial_relation_constraints(H: Any, styles: Any) -> list[cp.Constraint]
     s = current()
     active = _active_styles(styles)
     n0 = len(s.model.constraint_blocks)
+    with s.placed(PHASES["styles"]):
+        _spatial_relations(s, H, active)
+    return _emit(s, n0)
+
+
+def _spatial_relations(s: Session, H: Any, active: list[SpatialStyle]) -> None:
     for h in _as_list(H) or [H]:
         if not active:
             break
@@ -811,7 +859,6 @@ def add_spatial_relation_constraints(H: Any, styles: Any) -> list[cp.Constraint]
                 ik.add_chain_side(s.model, name, chain, st.main)
             else:
                 raise HandbookError(f"an arm cannot circle {st.obstacle!r}: only side styles")
-    return _emit(s, n0)
 
 
 @api
@@ -939,6 +986,7 @@ def add_trajectory_endpoint_constraints(C: Any, start: Any, goal: Any) -> list[c
             chain: ik.Chain = agent.data["chain"]
             out += _equate(s, f"{agent.name}.base", chain.base, st, "start")
             out += _equate(s, f"{agent.name}.target", chain.tip, gl, "goal")
+            _tip_tied(s, agent, gl)
     return _emit(s, n0) + out
 
 
@@ -990,13 +1038,14 @@ def add_kinematic_constraints(
         )
     n0 = len(s.model.constraint_blocks)
     name = _scope(s, f"{agent.name}.kinematics")
-    ik.add_forward_kinematics(s.model, name, chain.P, chain.U, lengths)
-    ik.add_sector_choice(s.model, name, chain.Z)
-    ik.add_rotation_hull(
-        s.model, name, chain.U, chain.Z, chain.W, ik.sector_triangles(chain.facets)
-    )
-    if chain.Q is not None:
-        ik.add_interpolation(s.model, name, chain.P, chain.Q)
+    with s.placed(PHASES["agent"], agent.data["group"], _ROLE["chain"]):
+        ik.add_forward_kinematics(s.model, name, chain.P, chain.U, lengths)
+        ik.add_sector_choice(s.model, name, chain.Z)
+        ik.add_rotation_hull(
+            s.model, name, chain.U, chain.Z, chain.W, ik.sector_triangles(chain.facets)
+        )
+        if chain.Q is not None:
+            ik.add_interpolation(s.model, name, chain.P, chain.Q)
     return _emit(s, n0)
 
 
@@ -1017,13 +1066,14 @@ def add_base_target_constraints(
         is_base = bcols is not None and np.array_equal(bcols.reshape(-1), chain.base)
         is_tip = ecols is not None and np.array_equal(ecols.reshape(-1), chain.tip)
         if is_base and is_tip:
-            ik.add_base_target(
-                s.model,
-                _scope(s, agent.name),
-                chain,
-                None if start is None else vec(start, "start"),
-                None if goal is None else vec(goal, "goal"),
-            )
+            with s.placed(PHASES["couplings"]):
+                ik.add_base_target(
+                    s.model,
+                    _scope(s, agent.name),
+                    chain,
+                    None if start is None else vec(start, "start"),
+                    None if goal is None else vec(goal, "goal"),
+                )
             return _emit(s, n0)
     for pivot, cols, value, what in (
         (base_pivot, bcols, start, "start"),
@@ -1042,7 +1092,75 @@ def add_base_target_constraints(
             continue
         prefix = agent.name if agent is not None else "pivot"
         out += _equate(s, f"{prefix}.{'base' if what == 'start' else 'target'}", cols, value, what)
+    if agent is not None and ecols is not None:
+        chain = agent.data["chain"]
+        if np.array_equal(ecols.reshape(-1), chain.tip):
+            _tip_tied(s, agent, goal)
     return _emit(s, n0) + out
+
+
+def _cols_of(s: Session, value: Any) -> np.ndarray | None:
+    """The model columns a point expression shows (flat), or None."""
+    v = _value(value)
+    if not _is_expr(v):
+        return None
+    cols = s.columns(v, adopt=False)
+    return None if cols is None else np.asarray(cols, np.int64).reshape(-1)
+
+
+def _tip_tied(s: Session, chain_agent: Agent, goal: Any) -> None:
+    """Note the variable a chain's tip was made equal to; a contact held there already (given
+    as `end_effector` before the chain's tip was tied) keeps the chain off its object."""
+    cols = _cols_of(s, goal)
+    if cols is None:
+        return
+    chain_agent.data["tip_tied"] = cols
+    for hand in list(s.agents.values()):
+        held = hand.data.get("end_effector") if hand.kind == "fingers" else None
+        if held is not None and np.array_equal(held, cols):
+            _keep_off_object(s, chain_agent, hand)
+
+
+def _chain_holding(s: Session, cols: np.ndarray) -> Agent | None:
+    """The chain whose tip `cols` are, or whose tip was made equal to the variable `cols` show."""
+    for a in s.agents.values():
+        if a.kind not in ("arm", "gripper"):
+            continue
+        tied = a.data.get("tip_tied")
+        if np.array_equal(a.data["chain"].tip, cols) or (
+            tied is not None and np.array_equal(tied, cols)
+        ):
+            return a
+    return None
+
+
+def _keep_off_object(s: Session, chain_agent: Agent, hand: Agent) -> None:
+    """The rows of a chain whose tip holds the hand's contact, as the compiler's lowering writes
+    them (:func:`m3pdsl.primitives.grasp.add_object_avoidance` and
+    :func:`~m3pdsl.primitives.grasp.add_tip_on_held_face`): every sub-segment but the last
+    keeps out of the object, and the last one reaches the held contact from outside its face."""
+    if hand.data.get("held_by") is not None:
+        return
+    held: grasp.HeldContact = hand.data["held"]
+    hand.data["held_by"] = chain_agent.name
+    lo, hi = chain_agent.data["lower"], chain_agent.data["upper"]
+    segs = chain_agent.data["chain"].subsegments()
+    shape = hand.data["shape"]
+    with s.placed(PHASES["holding"]):
+        Z = grasp.add_object_avoidance(
+            s.model, _scope(s, f"{chain_agent.name}.avoid"), segs[:-1], shape, lo, hi
+        )
+        grasp.add_tip_on_held_face(
+            s.model,
+            _scope(s, f"{chain_agent.name}.approach"),
+            hand.data["selection"],
+            held,
+            segs[-1][0],
+            shape,
+            lo,
+            hi,
+        )
+    s.claim(chain_agent, Z)
 
 
 def _hand(s: Session, selection: Any, fn: str) -> Agent:
@@ -1063,9 +1181,11 @@ def add_contact_selection_constraints(selection: Any) -> list[cp.Constraint]:
 def add_end_effector_constraints(
     selection: Any, points: Any, end_effector: Any = None
 ) -> list[cp.Constraint]:
-    """Contact positions ``X_j = sum_i F_ji c_i`` of the selected candidates `points`. For a
-    gripper (or with `end_effector` given, e.g. ``pivots[-1]``) the chain's tip also holds one
-    of the contacts, approaching it from outside its face, with its links kept off the object."""
+    """Contact positions ``X_j = sum_i F_ji c_i`` of the selected candidates `points`, and
+    (where the workspace is known) the held contact, one of the selected contacts. For a
+    gripper (or with `end_effector` given: ``pivots[-1]``, or a point a chain's tip was made
+    equal to) the chain's tip holds it, approaching it from outside its face, with its links
+    kept off the object; another `end_effector` (a point, a variable) is made equal to it."""
     s = current()
     agent = _hand(s, selection, "add_end_effector_constraints")
     sel: grasp.ContactSelection = agent.data["selection"]
@@ -1079,38 +1199,48 @@ def add_end_effector_constraints(
         s.model.constraint_block(n) for n in agent.parked["add_end_effector_constraints"]
     )
     chain_agent = s.agents.get(agent.data.get("chain_agent", ""))
-    if (chain_agent is not None or end_effector is not None) and not agent.data["tied"]:
+    # the held contact (the mission's `hand.contact`: one of the selected contacts, which a
+    # chain's tip may hold) is made wherever the workspace bounds it, as the compiler does
+    known = chain_agent is not None or end_effector is not None or s.workspace is not None
+    if known and not agent.data["tied"]:
         lo, hi = (
             (chain_agent.data["lower"], chain_agent.data["upper"])
             if chain_agent is not None
             else _workspace(s, "add_end_effector_constraints")
         )
-        held = grasp.add_held_contact(s.model, _scope(s, f"{agent.name}.held"), sel, lo, hi)
+        group = agent.data["group"]
+        with s.placed(PHASES["agent"], group, _ROLE["held"]):
+            held = grasp.add_held_contact(s.model, _scope(s, f"{agent.name}.held"), sel, lo, hi)
         s.claim(agent, held.Y)
         s.claim(agent, held.h)
         agent.data["tied"] = True
-        if chain_agent is not None and end_effector is None:
+        agent.data["held"] = held
+        if isinstance(end_effector, cp.Constant):
+            end_effector = end_effector.value  # a fixed contact: rows fixing it, as for numbers
+        if chain_agent is None and end_effector is None:
+            pass  # no chain holds it (yet): the contact is free among the selected ones
+        elif chain_agent is not None and end_effector is None:
             chain: ik.Chain = chain_agent.data["chain"]
-            add_equal(s.model, _scope(s, f"{chain_agent.name}.tip"), chain.tip, held.Y.index)
-            segs = chain.subsegments()
-            shape = agent.data["shape"]
-            grasp.add_object_avoidance(
-                s.model, _scope(s, f"{chain_agent.name}.avoid"), segs[:-1], shape, lo, hi
-            )
-            grasp.add_tip_on_held_face(
-                s.model,
-                _scope(s, f"{chain_agent.name}.approach"),
-                sel,
-                held,
-                segs[-1][0],
-                shape,
-                lo,
-                hi,
-            )
+            with s.placed(PHASES["agent"], group, _ROLE["tip"]):
+                add_equal(s.model, _scope(s, f"{chain_agent.name}.tip"), chain.tip, held.Y.index)
+            _keep_off_object(s, chain_agent, agent)
+        elif not _is_expr(_value(end_effector)):
+            out += _equate(s, f"{agent.name}.end_effector", held.Y.index, end_effector, "contact")
         else:
-            cols = s.columns(end_effector)
+            with s.placed(PHASES["couplings"]):
+                cols = s.columns(end_effector)
             if cols is not None:
-                add_equal(s.model, _scope(s, f"{agent.name}.end_effector"), cols, held.Y.index)
+                flat = np.asarray(cols, np.int64).reshape(-1)
+                agent.data["end_effector"] = flat
+                # a chain's tip (pivots[-1], or the variable its tip was made equal to) holds
+                # the contact: it keeps off the object as a gripper's does
+                holder = _chain_holding(s, flat)
+                tip = holder is not None and np.array_equal(holder.data["chain"].tip, flat)
+                where = (PHASES["agent"], group, _ROLE["tip"]) if tip else (PHASES["couplings"],)
+                with s.placed(*where):
+                    add_equal(s.model, _scope(s, f"{agent.name}.end_effector"), cols, held.Y.index)
+                if holder is not None:
+                    _keep_off_object(s, holder, agent)
             else:
                 e = end_effector
                 out.append(cp.reshape(e, (e.size,), order="C") == s.var(held.Y))
@@ -1153,19 +1283,23 @@ def add_wrench_constraints(
     n = np.linalg.norm(nrm, axis=1, keepdims=True)
     if np.any(n < 1e-12):
         raise HandbookError("a contact normal is zero")
-    contacts = Contacts(pts, nrm / n, sel.candidates.faces)
+    if np.array_equal(pts, sel.candidates.points) and np.array_equal(nrm, sel.candidates.normals):
+        contacts = sel.candidates  # the sampled candidates, unchanged (as the lowering has them)
+    else:
+        contacts = Contacts(pts, nrm / n, sel.candidates.faces)
     n0 = len(s.model.constraint_blocks)
     name = _scope(s, f"{agent.name}.wrench")
-    rho = grasp.add_wrench(
-        s.model,
-        name,
-        dataclasses.replace(sel, candidates=contacts),
-        agent.data["shape"],
-        mu,
-        directions,
-    )
+    with s.placed(PHASES["agent"], agent.data["group"], _ROLE["wrench"]):
+        rho = grasp.add_wrench(
+            s.model,
+            name,
+            dataclasses.replace(sel, candidates=contacts),
+            agent.data["shape"],
+            mu,
+            directions,
+        )
+        s.model.add_constraint(s.row_name(f"{name}.closure"), [(rho, 1.0)], ">=", MIN_ROBUSTNESS)
     s.claim(agent, rho)
-    s.model.add_constraint(s.row_name(f"{name}.closure"), [(rho, 1.0)], ">=", MIN_ROBUSTNESS)
     if agent.data["rho"] is None:
         s.bind(rho, agent.data["radius"])
     else:
@@ -1295,8 +1429,14 @@ def add_objective(objective_terms: Any) -> cp.Minimize:
     variables its constraints use, and adds the rows of the terms' auxiliary variables.
     """
     s = current()
+    with s.placed(PHASES["objective"]):
+        return _add_objective(s, objective_terms)
+
+
+def _add_objective(s: Session, objective_terms: Any) -> cp.Minimize:
     names = s.open_agents or list(s.agents)
     terms: list[tuple[str, Any, Any, list[cp.Constraint]]] = []
+    term_names: list[list[str]] = []
     for key, w in _terms(objective_terms):
         kinds, build = _TERMS[key]
         agents = [s.agents[n] for n in names if s.agents[n].kind in kinds]
@@ -1312,7 +1452,8 @@ def add_objective(objective_terms: Any) -> cp.Minimize:
             build(s, a, _scope(s, f"objective.{a.name}.{key}"), w)
             expr, l1 = s.objective_expression(s.model.objective_terms[nt:])
             terms.append((a.name, expr, l1, _emit(s, nc)))
+            term_names.append([t.name for t in s.model.objective_terms[nt:]])
     total = sum((t[1] for t in terms), start=cp.Constant(0.0))
     objective = cp.Minimize(total)
-    s.objectives[id(objective)] = ObjectiveSpec(objective, terms)
+    s.objectives[id(objective)] = ObjectiveSpec(objective, terms, term_names)
     return objective

@@ -15,8 +15,9 @@ The session also keeps the run log: every handbook call, in order (the paper's
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -68,6 +69,8 @@ class ObjectiveSpec:
 
     objective: cp.Minimize
     terms: list[tuple[str, Any, Any, list[cp.Constraint]]]
+    names: list[list[str]] = field(default_factory=list)
+    """Per term, the names of the flat model's objective terms it is made of."""
 
 
 class Session:
@@ -90,6 +93,12 @@ class Session:
         self.objectives: dict[int, ObjectiveSpec] = {}
         self.solves: list[dict[str, Any]] = []
         self._counts: dict[str, int] = {}
+        # the block each CVXPY constraint of `constraints` shows (kept alive, so ids stay unique)
+        self.block_of_constraint: dict[int, tuple[cp.Constraint, str]] = {}
+        # where each block goes in the model `solve_problem` solves: (phase, group, role) by
+        # block name (see `placed`)
+        self.var_place: dict[str, tuple[int, int | None, int]] = {}
+        self.row_place: dict[str, tuple[int, int | None, int]] = {}
 
     @property
     def last_solve(self) -> dict[str, Any] | None:
@@ -120,6 +129,34 @@ class Session:
         while name in taken:
             name, k = f"{base}~{k}", k + 1
         return name
+
+    # -- placement ------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def placed(
+        self, phase: int, group: tuple[int, int] | None = None, role: int = 0
+    ) -> Iterator[None]:
+        """Place the blocks written inside: `solve_problem` orders the model it solves by
+        (phase, group, role, creation), the order the compiler's lowering writes the same blocks
+        in (:data:`PHASES`), so that a program and its mission give the solver one model.
+
+        `group` is the (variable, constraint) block counts when the group's agent was made: its
+        blocks go where its first ones went, ordered by `role` (a chain's regions before its
+        rotation weights, a gripper's contact selection after its chain). A block keeps the
+        place of the innermost `placed` it was written in."""
+        nv, nc = len(self.model.var_blocks), len(self.model.constraint_blocks)
+        try:
+            yield
+        finally:
+            gv, gc = (None, None) if group is None else group
+            for b in self.model.var_blocks[nv:]:
+                self.var_place.setdefault(b.name, (phase, gv, role))
+            for b in self.model.constraint_blocks[nc:]:
+                self.row_place.setdefault(b.name, (phase, gc, role))
+
+    def counts(self) -> tuple[int, int]:
+        """(variable blocks, constraint blocks) so far: a group's anchor for `placed`."""
+        return len(self.model.var_blocks), len(self.model.constraint_blocks)
 
     # -- agents --------------------------------------------------------------------------------
 
@@ -182,6 +219,10 @@ class Session:
 
     def block_of(self, v: cp.Variable) -> VarBlock | None:
         return self._blocks.get(v.id)
+
+    def var_of(self, block_name: str) -> cp.Variable | None:
+        """The ``cp.Variable`` showing a block, if one was made."""
+        return self._vars.get(block_name)
 
     def adopt(self, v: cp.Variable) -> VarBlock:
         """The block of a program's own ``cp.Variable``, added to the model on first use."""
@@ -260,16 +301,18 @@ class Session:
                 continue
             A = blk.A
             if blk.sense == "==":
-                out.append(self.affine(A) == blk.ub)
-                continue
-            rhs = blk.ub if blk.sense == "<=" else blk.lb
-            keep = np.isfinite(rhs)
-            if not keep.any():
-                continue
-            if not keep.all():
-                A, rhs = A[keep], rhs[keep]
-            e = self.affine(A)
-            out.append(e <= rhs if blk.sense == "<=" else e >= rhs)
+                c = self.affine(A) == blk.ub
+            else:
+                rhs = blk.ub if blk.sense == "<=" else blk.lb
+                keep = np.isfinite(rhs)
+                if not keep.any():
+                    continue
+                if not keep.all():
+                    A, rhs = A[keep], rhs[keep]
+                e = self.affine(A)
+                c = e <= rhs if blk.sense == "<=" else e >= rhs
+            self.block_of_constraint[id(c)] = (c, blk.name)
+            out.append(c)
         return out
 
     def since(self, n_blocks: int) -> list[ConstraintBlock]:
@@ -308,6 +351,21 @@ def _base_variable(expr: Any) -> cp.Variable | None:
     return None
 
 
+PHASES = {
+    "agent": 0,
+    "holding": 1,
+    "points": 2,
+    "couplings": 3,
+    "program": 4,
+    "styles": 5,
+    "objective": 6,
+}
+"""The order of the compiler's lowering (`m3pdsl.compiler.lower.lower`): each agent's own
+variables and rows (in the agents' order), a holding chain's rows about its object, the free
+shared points, the couplings and fixed points, the distance bounds (rows of the program's own),
+the spatial instructions, the objective's terms."""
+
+
 _current: Session | None = None
 
 
@@ -337,7 +395,8 @@ def api(fn: F) -> F:
         s.log(name)
         n = len(s.model.call_log)
         try:
-            return fn(*args, **kwargs)
+            with s.placed(PHASES["agent"]):
+                return fn(*args, **kwargs)
         finally:
             del s.model.call_log[n:]
 

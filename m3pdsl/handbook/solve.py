@@ -1,23 +1,33 @@
-"""`solve_problem`: the program's own ``cp.Problem``, solved the way :mod:`m3pdsl.backends` does.
+"""`solve_problem`: the program's problem, solved the way `m3p solve` solves a mission.
 
-The problem is solved as CVXPY has it (rather than rebuilt as a flat model) because a program
-may hold variables, constraints and objectives of its own (the paper's LLM output builds a
-meeting point with its own region binaries); CVXPY already compiles those for every solver.
+Where the problem is affine but for the handbook's objective terms (its constraints are the
+handbook's blocks, and rows and variables of the program's own: a meeting point with its own
+region binaries, a distance bound), it is the flat model of :mod:`m3pdsl.handbook.flat`, its
+blocks in the compiler's order, and :func:`m3pdsl.backends.solve` solves it: the function, the
+CVXPY build, the ``milp+qp`` strategy and the statuses of `m3p solve`, so a program translated
+from a mission gets the mission's answer (`m3pdsl.translate.roundtrip`).
 
-The strategies and statuses are the backends' (:mod:`m3pdsl.backends.solve`): a linear
-objective, or a solver that takes MIQP (SCIP, Gurobi), is solved natively; a quadratic
-objective with integers on a MILP-only solver (HiGHS, the default) goes through ``milp+qp``:
+Otherwise (an objective or a constraint of the program's own that is not affine) the problem
+is solved as CVXPY has it, with the same strategies and statuses
+(:mod:`m3pdsl.backends.solve`): a linear objective, or a solver that takes MIQP (SCIP, Gurobi),
+is solved natively; a quadratic objective with integers on a MILP-only solver (HiGHS, the
+default) goes through ``milp+qp``:
 
 1. the MILP counterpart, every ``w ||A x - b||^2`` of the handbook's objective written as
    ``w ||A x - b||_1`` (an objective of the program's own that is quadratic gives the
    feasibility problem instead);
 2. the integer variables fixed at that assignment (substituted by constants, so the rest is a
    convex QP), solved by Clarabel: the reported point and cost;
-3. the continuous relaxation, whose optimum bounds the MIQP's (status OPTIMAL only when that
-   bound closes the gap).
+3. the continuous relaxation (the integers' bounds kept), whose optimum bounds the MIQP's
+   (status OPTIMAL only when that bound is within 1e-6 of the cost, relative but at least 1,
+   as the backends test it).
 
 A point a solver hands back that violates the constraints by more than ``VIOLATION_TOL`` is no
 solution (CVXPY + HiGHS can return one at a limit).
+
+`solve_problem` keeps the handbook's objective terms of the robots whose variables its
+constraints use (a term's variables are its expression's and its rows': a footstep length is a
+sum of slacks only its rows tie to the footsteps).
 """
 
 from __future__ import annotations
@@ -33,6 +43,8 @@ from cvxpy.expressions.leaf import Leaf
 from m3pdsl.backends import get_backend
 from m3pdsl.backends.result import SolverError, Status, relative_gap
 from m3pdsl.backends.solve import FIRST_STAGE_SHARE, MILP_QP_MESSAGE, OPTIMALITY_TOLERANCE
+from m3pdsl.backends.solve import solve as backend_solve
+from m3pdsl.handbook.flat import Flat, NotFlat, flat_problem, write_back
 from m3pdsl.handbook.session import HandbookError, api, current
 
 VIOLATION_TOL = 1e-4
@@ -175,12 +187,7 @@ def _milp_qp(
     bound = None
     if time_limit is None or time.perf_counter() - t0 < time_limit:
         keep = {v.id: v.value for v in problem.variables()}
-        relax = {
-            v.id: cp.Variable(v.shape, bounds=[0.0, 1.0])
-            if v.attributes.get("boolean")
-            else cp.Variable(v.shape, bounds=v.attributes.get("bounds"))
-            for v in ints
-        }
+        relax = {v.id: cp.Variable(v.shape, bounds=_relaxed_bounds(v)) for v in ints}
         third = cp.Problem(
             sense(_substitute(problem.objective.args[0], relax)),
             [_substitute(c, relax) for c in problem.constraints],
@@ -191,27 +198,52 @@ def _milp_qp(
             v.value = keep[v.id]
     cost = float(problem.objective.value)
     gap = relative_gap(cost, bound)
-    status = Status.OPTIMAL if gap is not None and gap <= OPTIMALITY_TOLERANCE else Status.FEASIBLE
+    # the backends' test (m3pdsl.backends.solve): the bound within the tolerance of the cost,
+    # relative to the cost but at least 1 (a cost near 0 is not held to a relative 1e-6)
+    closed = gap is not None and abs(cost - bound) <= OPTIMALITY_TOLERANCE * max(1.0, abs(cost))
+    status = Status.OPTIMAL if closed else Status.FEASIBLE
     return {"status": status, "message": message, "bound": bound}
 
 
-def _objective(s, objective: Any, used: set[int]) -> tuple[Any, Any, list[cp.Constraint]]:
-    """The objective to solve, its L1 counterpart (or None) and the rows of its terms'
-    auxiliary variables, keeping only the handbook terms over variables the constraints use."""
+def _relaxed_bounds(v: cp.Variable) -> list[Any] | None:
+    """The bounds of an integer variable's continuous stand-in: its own bounds (a binary's
+    within [0, 1]), as :meth:`FlatModel.relaxed` keeps them."""
+    bounds = v.attributes.get("bounds")
+    if not v.attributes.get("boolean"):
+        return bounds
+    if bounds is None:
+        return [0.0, 1.0]
+    lb, ub = (np.asarray(b, float) if b is not None else None for b in bounds)
+    return [
+        np.zeros(v.shape) if lb is None else np.maximum(lb, 0.0),
+        np.ones(v.shape) if ub is None else np.minimum(ub, 1.0),
+    ]
+
+
+def _objective(
+    s, objective: Any, used: set[int]
+) -> tuple[Any, Any, list[cp.Constraint], list[str] | None]:
+    """The objective to solve, its L1 counterpart (or None), the rows of its terms' auxiliary
+    variables and the names of the session's objective terms it is made of (None for an
+    objective of the program's own), keeping only the handbook terms over variables the
+    constraints use."""
     if objective is None:
-        return cp.Minimize(0), None, []
+        return cp.Minimize(0), None, [], []
     spec = s.objectives.get(id(objective))
     if spec is not None and spec.objective is objective:
-        expr, l1, extra = cp.Constant(0.0), cp.Constant(0.0), []
-        for _agent, e, e1, rows in spec.terms:
-            ids = {v.id for v in e.variables()}
+        expr, l1, extra, names = cp.Constant(0.0), cp.Constant(0.0), [], []
+        for (_agent, e, e1, rows), term_names in zip(spec.terms, spec.names, strict=True):
+            # a term's variables: its expression's and its rows' (a footstep length term is a
+            # sum of slacks that only its rows tie to the footsteps)
+            ids = {v.id for v in e.variables()} | {v.id for c in rows for v in c.variables()}
             if not ids or not used.isdisjoint(ids):
                 expr, l1, extra = expr + e, l1 + e1, extra + rows
-        return cp.Minimize(expr), l1, extra
+                names += term_names
+        return cp.Minimize(expr), l1, extra, names
     if isinstance(objective, cp.Minimize | cp.Maximize):
-        return objective, None, []
+        return objective, None, [], None
     if isinstance(objective, cp.Expression | int | float):
-        return cp.Minimize(objective), None, []
+        return cp.Minimize(objective), None, [], None
     raise HandbookError(
         f"objective must come from add_objective or be a cvxpy objective, got {type(objective).__name__}"
     )
@@ -229,6 +261,38 @@ def _values(v: Any) -> Any:
     if isinstance(v, dict):
         return {k: _values(x) for k, x in v.items()}
     return v
+
+
+def _solve_flat(
+    s, flat: Flat, caps, solver, time_limit, verbose, var_dict, t0
+) -> tuple[str, float | None, dict[str, Any]]:
+    """Solve the flat model by :func:`m3pdsl.backends.solve`, as `m3p solve` does."""
+    if time_limit is not None:
+        time_limit = max(float(time_limit), 0.01)
+    res = backend_solve(
+        flat.model, backend="cvxpy", solver=solver, time_limit=time_limit, verbose=verbose
+    )
+    has = res.status.has_solution and res.x is not None
+    write_back(s, flat, res.x if has else None)
+    cost = float(res.objective) if has and res.objective is not None else None
+    status = res.status if has or not res.status.has_solution else Status.ERROR
+    s.solves.append(
+        {
+            "status": status.value,
+            "cost": cost,
+            "bound": res.bound,
+            "strategy": res.strategy,
+            "solver": caps.solver,
+            "message": res.message,
+            "time_s": time.perf_counter() - t0,
+            "num_variables": flat.model.num_vars,
+            "num_constraints": flat.model.num_rows,
+            "model": "flat",
+        }
+    )
+    s.open_agents.clear()
+    solution = {k: _values(v) for k, v in (var_dict or {}).items()}
+    return status.value, cost, solution
 
 
 @api
@@ -253,7 +317,7 @@ def solve_problem(
     s = current()
     cons = _flatten(constraints)
     used = {v.id for c in cons for v in c.variables()}
-    obj, l1, extra = _objective(s, objective, used)
+    obj, l1, extra, term_names = _objective(s, objective, used)
     problem = cp.Problem(obj, cons + extra)
     be = get_backend("cvxpy")
     caps, _ = be.require(solver)
@@ -262,6 +326,12 @@ def solve_problem(
     t0 = time.perf_counter()
     if not problem.variables():
         raise HandbookError("solve_problem: the constraints and objective have no variables")
+    try:
+        flat = flat_problem(s, cons + extra, obj if term_names is None else None, term_names)
+    except NotFlat:
+        flat = None
+    if flat is not None:
+        return _solve_flat(s, flat, caps, solver, time_limit, verbose, var_dict, t0)
     if mixed and not caps.milp:
         raise SolverError(f"solver {solver!r} cannot solve problems with integer variables")
     if quadratic and mixed and not caps.miqp:
@@ -300,6 +370,7 @@ def solve_problem(
             "time_s": time.perf_counter() - t0,
             "num_variables": sum(v.size for v in problem.variables()),
             "num_constraints": len(problem.constraints),
+            "model": "cvxpy",
         }
     )
     s.open_agents.clear()

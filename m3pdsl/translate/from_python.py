@@ -185,6 +185,7 @@ class _Interpreter:
         self.objects: list[_Object] = []
         self.in_region: set[str] = set()
         self.discretization: dict[str, Any] = {}
+        self.chain_regions: int | None = None  # the regions count of a chain's own IRIS call
         self.objective: _Objective | None = None
         self.solve: dict[str, Any] = {}
         self.distances: list[tuple] = []
@@ -431,6 +432,8 @@ class _Interpreter:
             self.workspace = (_vector(lb, "bounding_lb"), _vector(ub, "bounding_ub"))
             if isinstance(num_regions, int):
                 self.discretization["regions"] = num_regions
+        elif isinstance(num_regions, int) and self.chain_regions is None:
+            self.chain_regions = num_regions
         if obstacle_map is not None and not isinstance(obstacle_map, dict):
             raise _Unknown("the obstacle map is not a dict literal")
         table = len(self.style_words)
@@ -686,6 +689,7 @@ class _Interpreter:
                     a=self._spec(a, ids), b=self._spec(b, ids), sense=sense, bound=bound
                 )
             )
+        self._default_regions(len(obstacles), len(objects))
         mission = ir.Mission(
             workspace=ir.Workspace(lower=list(lower), upper=list(upper)),
             obstacles=obstacles,
@@ -701,6 +705,18 @@ class _Interpreter:
             solve=ir.SolveSettings(**self.solve) if self.solve else None,
         )
         return Translation(mission, list(self.skipped))
+
+    def _default_regions(self, n_obstacles: int, n_objects: int) -> None:
+        """Region counts that are the compiler's defaults, the main set's (obstacles and
+        objects) and the chains' (obstacles only) apart, are no `regions` setting: one count
+        would give both sets the same."""
+        main = self.discretization.get("regions")
+        if self.chain_regions is None or main is None or self.chain_regions == main:
+            return
+        if main == max(4, 2 * (n_obstacles + n_objects) + 4) and self.chain_regions == max(
+            4, 2 * n_obstacles + 4
+        ):
+            del self.discretization["regions"]
 
     def _workspace_without_regions(self) -> tuple[list[float], list[float]]:
         """The workspace of a program that makes no regions: its `bounding_lb`/`bounding_ub`,

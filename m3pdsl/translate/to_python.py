@@ -25,8 +25,8 @@ same problem up to what the paper's API cannot say; the program says that in com
 an order between spatial instructions (`a then b`), per-robot weights of one objective term
 (``add_objective`` applies a term to every robot of its kind), the L1 forms of smoothness and
 length, the hull membership, the IRIS seed, the Pyomo backend, and a gripper with a contact
-count other than the handbook's two (its chain and selection are then joined at the tip,
-without the rows that keep the links off the object).
+count other than the handbook's two (its chain and selection are then built apart and joined
+at the tip, ``end_effector=pivots[-1]``, which keeps the links off the object as a gripper's).
 
 The output is deterministic and formatted as `ruff format` leaves it (lines of at most 88
 characters, exploded constructs with magic trailing commas).
@@ -157,6 +157,17 @@ def _num(x: float) -> str:
     return repr(round(x, 12))
 
 
+def _exact(x: float) -> str:
+    """A number the translator computed (an object's centre, the contact spacing, a big-M):
+    every digit, so the program computes what the compiler does."""
+    x = float(x)
+    return "0.0" if x == 0 else repr(x)
+
+
+def _exact_vector(v) -> str:
+    return "[" + ", ".join(_exact(x) for x in v) + "]"
+
+
 def _int(x: int) -> str:
     return str(int(x))
 
@@ -285,6 +296,7 @@ class _Translator:
             "bounding_lb",
             "bounding_ub",
             "num_regions",
+            "chain_num_regions",
             "big_M",
             "side_width",
             "obstacle_map",
@@ -422,6 +434,8 @@ class _Translator:
         if self.needs_regions():
             out.append("")
             out.append(f"num_regions = {_int(self.num_regions())}")
+            if self.chain_needed() and self.chain_num_regions() != self.num_regions():
+                out.append(f"chain_num_regions = {_int(self.chain_num_regions())}")
             big_m = self.disc.big_m
             if big_m is None:
                 out.append("big_M = None  # a tight big-M for every region row")
@@ -517,7 +531,7 @@ class _Translator:
         out = _list_lines(f"{n['vertices_list']} = ", [_vector(v) for v in verts], 0)
         out.append(f"{n['friction_coef']} = {_num(a.friction)}")
         delta = a.resolution or default_resolution(obstacle_shape(obj))
-        out.append(f"{n['delta']} = {_num(delta)}")
+        out.append(f"{n['delta']} = {_exact(delta)}")
         return out
 
     def setup_fingers(self, a: ir.FingersAgent) -> list[str]:
@@ -581,7 +595,13 @@ class _Translator:
         return self._styles_of(self._main_agents())
 
     def chain_styles(self):
-        return self._styles_of([a for a in self.agents if self._holds(a)])
+        """The styles whose side boxes the chains' regions get: as the compiler lowers them,
+        every pass style of every agent (a holding chain's own among them), no circle."""
+        return [st for st in self._styles_of(self.agents) if not st[1].startswith("circle")]
+
+    def chain_num_regions(self) -> int:
+        """The IRIS regions of the chains' set (the compiler's count: obstacles only)."""
+        return self.disc.regions or max(4, 2 * len(self.m.obstacles) + 4)
 
     def has_styles(self) -> bool:
         return bool(self.main_styles() or self.chain_styles())
@@ -624,32 +644,24 @@ class _Translator:
         return index
 
     def endpoints(self, chain: bool) -> list[str]:
-        """The IRIS seeds: every point quantity a value fixes, in the mission's order (and for
-        the chains' regions the held objects' centres)."""
-        seen, out = set(), []
-        nodes = []
-        for a in self.agents:
-            for q in {
-                "uav": ("start", "goal"),
-                "arm": ("base", "target"),
-                "biped": ("left", "right", "goal"),
-                "gripper": ("base",),
-                "fingers": (),
-            }[a.modality]:
-                nodes.append((a, q))
-        for a, q in nodes:
-            v = self.value(f"{a.name}.{q}")
-            if v is None or self.classes.find(f"{a.name}.{q}") in self.point_vars:
+        """The IRIS seeds in the compiler's order (`lower`'s `seeds`): every fixed value, the
+        fixed shared points first, then the agents' fixed quantities, then the couplings'
+        values (and for the chains' regions the held objects' centres)."""
+        shared = {p.name for p in self.m.points}
+        by_name = {a.name: a for a in self.agents}
+        out = []
+        for node, value in self.fixed.items():
+            if node in shared:
+                out.append(node)
                 continue
-            ident = self._ident_of(a, q)
-            key = self.classes.find(f"{a.name}.{q}")
-            if key not in seen:
-                seen.add(key)
-                out.append(ident)
+            agent, _, q = node.partition(".")
+            a = by_name.get(agent)
+            named = a is not None and q in ("start", "goal", "base", "target", "left", "right")
+            out.append(self._ident_of(a, q) if named else _vector(value))
         if chain:
             for obj in sorted(set(self.holding.values())):
                 c = turning_centre(obstacle_shape(self.objects[obj]))
-                out.append(_vector(c))
+                out.append(_exact_vector(c))
         return out
 
     def _ident_of(self, a, q: str) -> str:
@@ -697,7 +709,9 @@ class _Translator:
                     "bounding_lb",
                     "bounding_ub",
                     "chain_endpoints",
-                    "num_regions",
+                    "chain_num_regions"
+                    if self.chain_num_regions() != self.num_regions()
+                    else "num_regions",
                     "chain_obstacle_map",
                 ],
             )
@@ -999,8 +1013,7 @@ class _Translator:
             self.notes.append(
                 f"initialize_grasp_problem selects {DEFAULT_GRASP_FINGERS} contacts and "
                 f"`{a.name}` needs {a.count}: its chain and its contact selection are built "
-                "apart and joined at the tip, without the handbook's rows that keep the links "
-                "off the object."
+                "apart and joined at the tip (end_effector=pivots[-1])."
             )
             out += self._chain(a, "initialize_kinematic_problem", "chain_regions")
             out += _call_lines(
@@ -1047,9 +1060,12 @@ class _Translator:
             return []
         out = ["# Distance bounds (written in CVXPY, as the compiler lowers them)"]
         if self.dim == 2:
-            out.append(
-                "directions = np.array([[np.cos(t), np.sin(t)] for t in np.arange(8) * np.pi / 4])"
-            )
+            # the compiler's directions, computed the same way
+            out += [
+                "directions = np.column_stack(",
+                "    [np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)]",
+                ")",
+            ]
         else:
             out.append("directions = np.vstack([np.eye(3), -np.eye(3)])")
         self.uses_np = True
@@ -1078,7 +1094,7 @@ class _Translator:
                 K = 8 if self.dim == 2 else 6
                 out += _comment_lines(f"{label}: one circumscribing direction, picked")
                 out.append(f"far_{k} = cp.Variable({K}, boolean=True, name={_str(f'far_{k}')})")
-                M = _num(diameter + d.bound)
+                M = _exact(diameter + d.bound)
                 out += _list_lines(
                     "constraints += ",
                     [f"cp.sum(far_{k}) == 1", f"{diff} >= {_num(d.bound)} - {M} * (1 - far_{k})"],

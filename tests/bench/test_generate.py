@@ -143,7 +143,9 @@ def test_files_load_with_the_fields_and_one_type_per_field(small):
         assert r["expected_status"] == "solved"
         assert r["metrics"]["status"] in ("optimal", "feasible")
         assert r["required_primitives"] == sorted(set(r["call_log"]))
-        assert "generate_iris_regions" in r["required_primitives"]
+        # a hand alone picks contacts on its object: no safe regions to compute
+        alone = r["family"] == "finger-selection"
+        assert ("generate_iris_regions" in r["required_primitives"]) is not alone
         mission = compile_text(r["mission"])
         assert mission == ir.Mission.model_validate_json(r["ir"])
         assert not environment_problems(mission)

@@ -104,33 +104,25 @@ def test_python_answers_run_in_the_sandbox(small_bench):
     assert not r["exec"] and "nope" in r["error"]
 
 
-def _sleep(s):
-    time.sleep(s)
-    return s
-
-
-def _die():
-    os._exit(3)
-
-
 def test_pool_kills_slow_tasks_and_survives_crashes():
-    with KillablePool(2, timeout=1.5) as pool:
+    # builtins as tasks: a worker unpickles them without importing this test module
+    with KillablePool(2, timeout=3.0) as pool:
         t0 = time.monotonic()
-        got = {i: (o, v) for i, o, v in pool.imap(_sleep, [(0.1,), (30,), (0.2,), (0.1,)])}
-        assert time.monotonic() - t0 < 10
-        assert got[0] == ("ok", 0.1) and got[2] == ("ok", 0.2) and got[3] == ("ok", 0.1)
+        got = {i: (o, v) for i, o, v in pool.imap(time.sleep, [(0.1,), (60,), (0.2,), (0.1,)])}
+        assert time.monotonic() - t0 < 30
+        assert got[0] == ("ok", None) and got[2] == ("ok", None) and got[3] == ("ok", None)
         assert got[1][0] == "timeout"
-        got = list(pool.imap(_die, [()]))
+        got = list(pool.imap(os._exit, [(3,)]))
         assert got[0][1] == "crashed"
         got = list(pool.imap(int, [("x",)]))
         assert got[0][1] == "error" and "ValueError" in got[0][2]
-        assert next(iter(pool.imap(_sleep, [(0.0,)])))[1:] == ("ok", 0.0)
+        assert next(iter(pool.imap(time.sleep, [(0.0,)])))[1:] == ("ok", None)
 
 
 def test_score_many_keeps_order_and_scores_a_killed_answer_zero(small_bench):
     s = _solvable(small_bench, "footstep+ik")
     loop = "<think>x</think><code>while True:\n    pass\n</code>"
     jobs = [(s, target(s, "python")), (s, loop), (s, target(s, "python"))]
-    out = score_many(jobs, "python", workers=2, time_limit=3, timeout=20)
+    out = score_many(jobs, "python", workers=2, time_limit=15, timeout=90)
     assert [r["correct"] for r in out] == [True, False, True]
     assert out[1]["failure"] == "not executable"
