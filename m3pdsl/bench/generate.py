@@ -407,7 +407,7 @@ def make_sample(
     from m3pdsl.compiler.lower import LoweringError
     from m3pdsl.pipeline import solve_mission
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     reasons: list[str] = []
     solve_s = 0.0
     for redraw in range(MAX_REDRAWS):
@@ -484,7 +484,14 @@ def make_sample(
             "generator_version": GENERATOR_VERSION,
         },
     }
-    timing = {"total_s": time.perf_counter() - t0, "solve_s": solve_s, "redraws": redraw}
+    # CPU time of this process (solves run single-threaded in it): what a sample costs whatever
+    # else the machine is doing, where wall time grows with the load
+    timing = {
+        "total_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
+        "solve_s": solve_s,
+        "redraws": redraw,
+    }
     return record, timing
 
 
@@ -543,7 +550,8 @@ def _load_progress(path: Path, config: dict) -> dict[int, dict]:
 
 def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers: int) -> str:
     """Per family: samples, infeasible ones, redraws, total and mean time, and the time the full
-    plan's samples of that family would take at this mean."""
+    plan's samples of that family would take at this mean; the same from CPU time (what the
+    run costs on idle cores, however loaded the machine was), where the rows have it."""
     measured = {t.split for t in tasks}
     full = Counter(t.family for t in plan if t.split in measured)
     by: dict[str, list[dict]] = defaultdict(list)
@@ -560,7 +568,10 @@ def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers:
         "max s",
         "full est s",
     ]
-    lines, est_total = [], 0.0
+    has_cpu = all("cpu_s" in r["timing"] for r in rows) and bool(rows)
+    if has_cpu:
+        head += ["cpu s", "full est cpu s"]
+    lines, est_total, est_cpu = [], 0.0, 0.0
     for f in FAMILIES:
         rs = by.get(f)
         if not rs:
@@ -580,6 +591,10 @@ def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers:
                 f"{est:.0f}",
             ]
         )
+        if has_cpu:
+            cs = [r["timing"]["cpu_s"] for r in rs]
+            est_cpu += float(np.mean(cs)) * full[f]
+            lines[-1] += [f"{sum(cs):.1f}", f"{float(np.mean(cs)) * full[f]:.0f}"]
     widths = [max(len(x) for x in col) for col in zip(head, *lines, strict=True)]
     out = [
         "  ".join(x.ljust(w) for x, w in zip(line, widths, strict=True)) for line in [head, *lines]
@@ -591,6 +606,8 @@ def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers:
         f"({', '.join(s for s in SPLITS if s in measured)}) at {workers} worker(s): "
         f"{est_total / max(workers, 1) / 60:.1f} min"
     )
+    if has_cpu:
+        note += f" by wall time, {est_cpu / max(workers, 1) / 60:.1f} min by CPU time"
     if covered != set(FAMILIES):
         note += f" (families not measured: {', '.join(f for f in FAMILIES if f not in covered)})"
     return "\n".join([*out, note])
