@@ -1,0 +1,273 @@
+"""SFT and GRPO end to end on a tiny model built from the bench, with the real solver rewards.
+
+No mocks: the tokenizer is trained on the small bench, the model is a random tiny Qwen3, the
+rewards compile and solve in the warm killable pool, and hostile answers run in the sandbox.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("trl")
+pytest.importorskip("peft")
+
+from m3pdsl.bench.oracle import load_samples
+from m3pdsl.lm import parse_completion, target
+from training.data import load_split, row, sample_of, to_dataset
+from training.rewards import (
+    PAPER_REWARD_WEIGHTS,
+    REWARDS,
+    RewardScorer,
+    completion_text,
+    total_reward,
+)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: on two busy cores, a second thread's spin-waits cost 5 to 10 times."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def tiny(small_bench, tmp_path_factory) -> Path:
+    from m3pdsl.lm.tiny import build_tiny
+
+    out = tmp_path_factory.mktemp("tiny")
+    build_tiny(out, load_samples(small_bench, "grpo"), size="test", vocab_size=1024)
+    return out
+
+
+def _conv(text: str) -> list[dict]:
+    return [{"role": "assistant", "content": text}]
+
+
+# ---------------------------------------------------------------------------------------------
+# Datasets
+
+
+def test_datasets_both_formats(small_bench):
+    samples = load_split(small_bench, "sft")
+    for fmt in ("dsl", "python"):
+        ds = to_dataset(samples, fmt, "paper")
+        assert len(ds) == len(samples)
+        r = ds[0]
+        assert [m["role"] for m in r["prompt"]] == ["system", "user"]
+        assert r["completion"] == _conv(target(samples[0], fmt))
+        assert parse_completion(r["completion"][0]["content"]).format_ok
+        assert sample_of(r) == samples[0]
+        assert r["required_primitives"] == samples[0]["required_primitives"]
+    short = row(samples[0], "dsl", "short", with_target=False)
+    assert [m["role"] for m in short["prompt"]] == ["user"]
+    assert "ENVIRONMENT" not in short["prompt"][0]["content"] and "completion" not in short
+    with pytest.raises(ValueError, match="prompt style"):
+        row(samples[0], "dsl", "long")
+    with pytest.raises(ValueError, match="no samples"):
+        load_split(small_bench, "sft", families=["no-such-family"])
+
+
+# ---------------------------------------------------------------------------------------------
+# Rewards, on hand-written answers
+
+
+def test_reference_answers_get_every_reward(small_bench):
+    samples = load_split(small_bench, "eval")
+    for fmt in ("dsl", "python"):
+        ds = to_dataset(samples, fmt, "short")
+        with RewardScorer(fmt, workers=2, time_limit=20) as scorer:
+            kwargs = {"prompts": ds["prompt"], "sample_json": ds["sample_json"]}
+            comps = ds["completion"]
+            for fn, (name, _, _) in zip(scorer.reward_funcs(), REWARDS, strict=True):
+                assert fn.__name__ == f"reward_{name}"
+                assert fn(completions=comps, **kwargs) == [1.0] * len(samples), (fmt, name)
+            # scored once, then read from the cache by the other three functions
+            assert scorer.stats["scored"] == len(samples)
+            assert scorer.stats["cache_hits"] == 3 * len(samples)
+            full = scorer.score(
+                [sample_of(j) for j in ds["sample_json"]], [c[0]["content"] for c in comps]
+            )
+            assert total_reward(full[0]) == sum(PAPER_REWARD_WEIGHTS) == 5.0
+
+
+def test_partial_and_zero_rewards(small_bench):
+    s = next(x for x in load_split(small_bench, "eval") if x["expected_status"] == "solved")
+    ref = target(s, "dsl")
+    no_schema = ref.replace("<think>", "").replace("</think>", "")
+    broken = ref.replace("</code>", "\nagent oops\n</code>")
+    with RewardScorer("dsl", workers=1, time_limit=20) as scorer:
+        scores = scorer.score([s, s, s], [no_schema, broken, "no answer at all"])
+    # the code still runs without the schema: everything but R_format
+    assert (scores[0]["format"], scores[0]["exec"], scores[0]["correct"]) == (False, True, True)
+    assert scores[0]["api"] == 1.0
+    # a syntax error: the schema holds, nothing ran
+    assert scores[1]["format"] and not scores[1]["exec"] and scores[1]["api"] == 0.0
+    assert total_reward(scores[2]) == 0.0
+    assert completion_text("plain") == "plain" and completion_text(_conv("x")) == "x"
+
+
+HOSTILE = {
+    "loop": "while True:\n    pass\n",
+    "kill the parent": "import os, signal\nos.kill(os.getppid(), signal.SIGKILL)\n",
+    "exit": "import os\nos._exit(3)\n",
+}
+
+
+def test_hostile_python_answers_score_zero_within_the_timeout(small_bench):
+    s = load_split(small_bench, "eval")[0]
+    texts = [f"<think>x</think>\n<code>\n{code}</code>" for code in HOSTILE.values()]
+    texts.append(target(s, "python"))  # a good answer in the same batch still scores
+    # the pool's wall-clock limit (15 s: a fresh worker and the sandbox each start a Python that
+    # imports the solver stack, seconds on busy cores) is far below the sandbox's own (60 s):
+    # the pool kills the loop
+    with RewardScorer("python", workers=2, time_limit=60, timeout=15) as scorer:
+        t0 = time.monotonic()
+        scores = scorer.score([s] * len(texts), texts)
+        elapsed = time.monotonic() - t0
+    for name, sc in zip(HOSTILE, scores, strict=False):
+        assert not sc["exec"] and not sc["correct"] and sc["api"] == 0.0, (name, sc["error"])
+    assert scores[-1]["correct"], scores[-1]["error"]
+    # a scoring the pool stopped scores 0 on all four rewards, the schema's included
+    assert scores[0]["error"].startswith("timeout"), scores[0]["error"]
+    assert total_reward(scores[0]) == 0.0
+    assert scorer.stats["timeouts"] >= 1
+    # two workers, four answers, one killed at 15 s: never the sandbox's 60 s
+    assert elapsed < 55, elapsed
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+
+
+@pytest.fixture(scope="module")
+def sft_adapter(tiny, small_bench, tmp_path_factory) -> tuple[Path, dict]:
+    from training.sft import train_sft
+
+    out = tmp_path_factory.mktemp("sft")
+    ds = to_dataset(load_split(small_bench, "sft"), "dsl", "short")
+    info = train_sft(
+        tiny,
+        ds,
+        out,
+        max_steps=3,
+        per_device_train_batch_size=2,
+        gradient_accumulation_steps=1,
+        learning_rate=1e-3,
+        max_length=1024,
+        logging_steps=1,
+    )
+    return out, info
+
+
+def test_sft_with_lora_saves_an_hf_adapter(sft_adapter, tiny):
+    from peft import AutoPeftModelForCausalLM, PeftConfig
+
+    out, info = sft_adapter
+    assert info["steps"] == 3 and info["lora"]
+    assert info["losses"] and all(math.isfinite(x) for x in info["losses"])
+    cfg = PeftConfig.from_pretrained(str(out))
+    assert cfg.r == 16 and cfg.lora_alpha == 32
+    assert set(cfg.target_modules) == {
+        "q_proj",
+        "k_proj",
+        "v_proj",
+        "o_proj",
+        "gate_proj",
+        "up_proj",
+        "down_proj",
+    }
+    assert Path(cfg.base_model_name_or_path) == Path(tiny).resolve()
+    model = AutoPeftModelForCausalLM.from_pretrained(str(out))
+    assert any("lora_A" in n for n, _ in model.named_parameters())
+    assert (out / "tokenizer.json").exists()
+    assert json.loads((out / "training_info.json").read_text())["stage"] == "sft"
+
+
+@pytest.mark.slow
+def test_grpo_steps_with_real_rewards(sft_adapter, small_bench, tmp_path):
+    from peft import PeftConfig
+
+    from training.grpo import train_grpo
+
+    adapter, _ = sft_adapter
+    samples = load_split(small_bench, "grpo", families=["footstep", "finger-selection"])
+    ds = to_dataset(samples, "dsl", "short", with_target=False)
+    t0 = time.monotonic()
+    info = train_grpo(
+        adapter,
+        ds,
+        tmp_path / "grpo",
+        "dsl",
+        max_steps=2,
+        per_device_train_batch_size=4,
+        num_generations=2,
+        max_completion_length=24,
+        learning_rate=1e-4,
+        reward_time_limit=5,
+        reward_timeout=20,
+    )
+    assert time.monotonic() - t0 < 170
+    assert info["steps"] == 2 and info["lora"]
+    assert len(info["rewards"]) == 2
+    for h in info["rewards"]:
+        for name, *_ in REWARDS:
+            assert math.isfinite(h[f"rewards/reward_{name}/mean"])
+        assert 0.0 <= h["reward"] <= 5.0
+    # 2 steps x 4 completions, each scored once; each function after the first reads the cache
+    stats = info["reward_stats"]
+    assert 1 <= stats["scored"] <= 8 and stats["cache_hits"] >= 3 * stats["scored"]
+    assert info["config"]["beta"] == 0.0 and info["config"]["reward_weights"] == [1, 2, 1, 1]
+    # GRPO continued the SFT adapter: the checkpoint is an adapter on the same base
+    cfg = PeftConfig.from_pretrained(str(tmp_path / "grpo"))
+    assert (
+        cfg.base_model_name_or_path
+        == PeftConfig.from_pretrained(str(adapter)).base_model_name_or_path
+    )
+
+
+def test_paper_defaults():
+    from training.grpo import PAPER_GRPO, grpo_config
+    from training.sft import PAPER_SFT, sft_config
+
+    s = sft_config("/tmp/unused-sft")
+    assert (s.learning_rate, s.per_device_train_batch_size, s.gradient_accumulation_steps) == (
+        2e-4,
+        2,
+        4,
+    )
+    assert (s.max_length, s.weight_decay, s.num_train_epochs) == (8192, 0.01, 1)
+    assert PAPER_SFT["warmup_steps"] == 0.1 == PAPER_GRPO["warmup_steps"]
+    g = grpo_config("/tmp/unused-grpo")
+    assert (g.max_steps, g.per_device_train_batch_size, g.num_generations) == (800, 4, 4)
+    assert (g.learning_rate, g.beta, g.gradient_accumulation_steps) == (2e-6, 0.0, 1)
+    assert (g.temperature, g.top_p, g.top_k, g.min_p) == (0.6, 0.95, 50, 0.1)
+    assert g.reward_weights == [1.0, 2.0, 1.0, 1.0] and g.weight_decay == 0.001
+    with pytest.raises(ValueError, match="vLLM"):
+        grpo_config("/tmp/unused-grpo", grammar=True)
+
+
+def test_grpo_grammar_settings_for_vllm(tiny):
+    pytest.importorskip("llguidance")
+    from training.common import load_tokenizer
+    from training.grammar import special_tags, vllm_generation_kwargs
+    from training.grpo import grpo_config
+
+    tok = load_tokenizer(tiny)
+    assert special_tags(tok) == ("<think>", "</think>", "<code>", "</code>")
+    dsl = vllm_generation_kwargs("dsl", tok)["structured_outputs"]["grammar"]
+    assert "mission: statement*" in dsl and '("<think>" | <think>)' in dsl
+    assert "regex" in vllm_generation_kwargs("python")["structured_outputs"]
+    # TRL has no grammar field: it goes to vLLM's StructuredOutputsParams by generation_kwargs
+    g = grpo_config("/tmp/unused-grpo", use_vllm=True, grammar=True, tokenizer=tok)
+    assert g.use_vllm and g.vllm_mode == "colocate"
+    assert g.generation_kwargs["structured_outputs"]["grammar"] == dsl
+    assert g.vllm_importance_sampling_correction is False

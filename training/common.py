@@ -1,0 +1,172 @@
+"""What SFT and GRPO share: the paper's LoRA, loading a model (or an adapter), precision, timing.
+
+The paper freezes Qwen3-8B and trains LoRA adapters (rank 16, alpha 32, on q, k, v, o, gate,
+up and down) in both stages; the tiny models of `m3pdsl.lm.tiny` keep those module names, so the
+same targets apply. Checkpoints are HF folders: a LoRA adapter (`adapter_config.json`, whose
+`base_model_name_or_path` is the base's absolute path, so the folder alone loads) or full
+weights, each with its tokenizer; `m3p eval` loads either.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+LORA_TARGETS: tuple[str, ...] = (
+    "q_proj",
+    "k_proj",
+    "v_proj",
+    "o_proj",
+    "gate_proj",
+    "up_proj",
+    "down_proj",
+)
+LORA_R, LORA_ALPHA = 16, 32
+# The paper does not give a LoRA dropout; PEFT's common choice for causal LMs.
+LORA_DROPOUT = 0.05
+
+
+def lora_config(r: int = LORA_R, alpha: int = LORA_ALPHA, dropout: float = LORA_DROPOUT):
+    """The paper's adapter: rank 16, alpha 32, on every attention and MLP projection."""
+    from peft import LoraConfig
+
+    return LoraConfig(
+        r=r,
+        lora_alpha=alpha,
+        lora_dropout=dropout,
+        target_modules=list(LORA_TARGETS),
+        bias="none",
+        task_type="CAUSAL_LM",
+    )
+
+
+def has_cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def precision_kwargs() -> dict[str, Any]:
+    """bf16 where the GPU has it (the paper's precision), fp32 on the CPU: bf16 autocast on a
+    CPU is slower than fp32 for tiny models. TRL turns gradient checkpointing on by default
+    (an 8B model needs it on one GPU); a tiny model on the CPU only pays its recomputation."""
+    import torch
+
+    if torch.cuda.is_available():
+        return {"bf16": torch.cuda.is_bf16_supported(), "fp16": False, "use_cpu": False}
+    import dataclasses
+
+    from transformers import TrainingArguments
+
+    names = {f.name for f in dataclasses.fields(TrainingArguments)}
+    # transformers >= 5.23 calls it activation checkpointing (the old name warns)
+    ckpt = (
+        "activation_checkpointing"
+        if "activation_checkpointing" in names
+        else "gradient_checkpointing"
+    )
+    return {"bf16": False, "fp16": False, "use_cpu": True, ckpt: False}
+
+
+def is_adapter_dir(path: str | os.PathLike) -> bool:
+    return (Path(path) / "adapter_config.json").exists()
+
+
+def adapter_base(path: str | os.PathLike) -> str:
+    """The base model folder a saved adapter was trained on."""
+    cfg = json.loads((Path(path) / "adapter_config.json").read_text())
+    base = cfg.get("base_model_name_or_path")
+    if not base:
+        raise ValueError(f"{path}/adapter_config.json names no base model")
+    return base
+
+
+def load_tokenizer(path: str | os.PathLike):
+    """The tokenizer of a model or adapter folder (left padding: GRPO generates in batches)."""
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(str(path))
+    if tok.pad_token is None:
+        tok.pad_token = tok.eos_token
+    tok.padding_side = "left"
+    return tok
+
+
+def load_model(path: str | os.PathLike, *, trainable_adapter: bool = True):
+    """A causal LM from a full-weights folder, or base + adapter from an adapter folder (the
+    adapter stays trainable, so GRPO continues the SFT adapter as the paper does)."""
+    import torch
+    from transformers import AutoModelForCausalLM
+
+    dtype = torch.float32
+    if torch.cuda.is_available() and torch.cuda.is_bf16_supported():
+        dtype = torch.bfloat16
+    if is_adapter_dir(path):
+        from peft import PeftModel
+
+        base = AutoModelForCausalLM.from_pretrained(adapter_base(path), dtype=dtype)
+        return PeftModel.from_pretrained(base, str(path), is_trainable=trainable_adapter)
+    return AutoModelForCausalLM.from_pretrained(str(path), dtype=dtype)
+
+
+def absolute_name(model) -> None:
+    """Record the base model's absolute path in its config, so an adapter saved from it names
+    a base that loads from anywhere (PEFT writes `config._name_or_path`)."""
+    base = getattr(model, "get_base_model", lambda: model)()
+    name = getattr(base.config, "_name_or_path", "")
+    if name and os.path.isdir(name):
+        base.config._name_or_path = os.path.abspath(name)
+
+
+@dataclass
+class CpuClock:
+    """CPU seconds of this process and its finished children (the reward and evaluation pools'
+    workers count once they are closed), and wall seconds, since `start`."""
+
+    cpu0: float = field(default=0.0)
+    wall0: float = field(default=0.0)
+
+    @staticmethod
+    def _cpu() -> float:
+        me = resource.getrusage(resource.RUSAGE_SELF)
+        kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+    @classmethod
+    def start(cls) -> CpuClock:
+        return cls(cls._cpu(), time.perf_counter())
+
+    def cpu_s(self) -> float:
+        return self._cpu() - self.cpu0
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.wall0
+
+
+def write_info(out_dir: str | os.PathLike, info: dict) -> None:
+    """`training_info.json` beside a checkpoint: the settings and the measured numbers."""
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / "training_info.json").write_text(json.dumps(info, indent=2, default=str))
+
+
+__all__ = [
+    "LORA_ALPHA",
+    "LORA_DROPOUT",
+    "LORA_R",
+    "LORA_TARGETS",
+    "CpuClock",
+    "absolute_name",
+    "adapter_base",
+    "has_cuda",
+    "is_adapter_dir",
+    "load_model",
+    "load_tokenizer",
+    "lora_config",
+    "precision_kwargs",
+    "write_info",
+]

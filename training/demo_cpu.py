@@ -1,0 +1,396 @@
+"""From scratch on the CPU: a tiny model learns to write missions (or Python programs) by SFT and
+then GRPO with the solver-verified rewards, evaluated on the bench's eval split after each stage.
+
+No weights can be downloaded here, so the model starts random: a tokenizer trained on the
+project's own corpus (the GRPO split's instructions, missions and programs; never the eval
+split) and a tiny Qwen3 (`m3pdsl.lm.tiny`). The stages, per format (`dsl`, `python`):
+
+- stage 0, supervised warm-up (full weights): every reference answer of the GRPO split (which
+  holds the SFT split) for `--warmup-epochs`. Not in the paper: its base model is pretrained, a
+  random one learns nothing from 100 demonstrations.
+- stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split.
+- evaluation "after SFT" (stages 0 and 1).
+- stage 2, GRPO (TRL's `GRPOTrainer`, the paper's four rewards weighted 1, 2, 1, 1, no KL term,
+  4 generations a prompt, temperature 0.6, top-p 0.95, top-k 50, min-p 0.1), continuing the
+  stage-1 adapter on GRPO-split prompts, rewards scored in a warm killable pool with a short
+  solver time limit.
+- evaluation "after GRPO".
+
+What differs from the paper, and why: the prompt is the short one (the instruction alone, which
+states every number; the system prompt and the ENVIRONMENT block would triple the sequence for
+a model that cannot use them); learning rates are a tiny model's (1e-3 for the warm-up and the
+LoRA SFT, `--grpo-lr` for GRPO; the paper's 2e-4 and 2e-6 are for LoRA on a pretrained 8B);
+GRPO runs `--grpo-steps` steps, not 800; fp32, not bf16. Evaluation decodes greedily by default
+(`--eval-temperature 0.6` is the paper's protocol) with the harness of `m3pdsl.evaluate`.
+
+CPU time is that of this process and its finished children (the reward and evaluation pools'
+workers, closed after each stage), per stage. Torch runs one thread (`--threads`): on two
+shared cores a second thread's spin-waits make every step several times slower.
+
+    python -m training.demo_cpu --bench /work/bench_full --out /tmp/m3p_demo
+    python -m training.demo_cpu ... --formats dsl --families uav ik --grpo-steps 10  # a piece
+
+Each stage's output is kept under `--out`; a rerun skips the stages already done (`--force`
+redoes them), so the demo can be run in pieces. The table and `demo.json` are written at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from training.common import CpuClock, write_info
+
+SINGLE_MODAL = ("uav", "ik", "footstep", "finger-selection", "grasp")
+
+STAGE_LABELS = {
+    "tokenizer": "tokenizer + tiny model (random init)",
+    "warmup": "stage 0: supervised warm-up on grpo-split references (full weights)",
+    "sft": "stage 1: SFT on the sft split (LoRA r=16, alpha=32; paper targets)",
+    "eval_sft": "evaluation after SFT (stages 0+1) on the eval split",
+    "grpo": "stage 2: GRPO with the four solver rewards (continuing the LoRA adapter)",
+    "eval_grpo": "evaluation after GRPO on the eval split",
+}
+
+
+class _Stop(Exception):
+    """A stage that is neither asked for nor done: the format's later stages cannot run."""
+
+
+def _log(msg: str) -> None:
+    print(f"[demo {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def _done(path: Path) -> bool:
+    return (path / "training_info.json").exists() or path.with_suffix(".json").exists()
+
+
+def _stage_info(path: Path) -> dict:
+    f = path / "training_info.json"
+    return (
+        json.loads(f.read_text())
+        if f.exists()
+        else json.loads(path.with_suffix(".json").read_text())
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m training.demo_cpu",
+        description="SFT then GRPO from scratch on the CPU, dsl vs python, evaluated on the "
+        "eval split after each stage.",
+    )
+    p.add_argument("--bench", default="/work/bench_full", help="bench folder")
+    p.add_argument("--out", default="/tmp/m3p_demo", help="working folder (checkpoints, JSON)")
+    p.add_argument("--formats", nargs="+", default=["dsl", "python"], choices=("dsl", "python"))
+    p.add_argument(
+        "--families",
+        nargs="*",
+        default=list(SINGLE_MODAL),
+        help="train (and evaluate) on these (default: the five single-modal families; "
+        "`--families` alone: all 13)",
+    )
+    p.add_argument("--eval-families", nargs="*", default=None, help="evaluate on these")
+    p.add_argument("--grpo-families", nargs="*", default=None, help="GRPO prompts from these")
+    p.add_argument("--train-limit", type=int, default=None, help="first N grpo-split samples")
+    p.add_argument("--eval-limit", type=int, default=None, help="first N eval samples")
+    p.add_argument("--size", default="small", choices=("test", "small", "base"))
+    p.add_argument("--vocab-size", type=int, default=2048)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 on shared cores)")
+    p.add_argument("--warmup-epochs", type=float, default=28.0)
+    p.add_argument(
+        "--python-warmup-epochs",
+        type=float,
+        default=12.0,
+        help="warm-up epochs for python (a program is ~2.5x a mission's tokens: 12 epochs cost "
+        "about what the missions' 28 do)",
+    )
+    p.add_argument("--warmup-lr", type=float, default=3e-3)
+    p.add_argument("--warmup-batch", type=int, default=4)
+    p.add_argument("--sft-epochs", type=float, default=1.0)
+    p.add_argument("--sft-lr", type=float, default=1e-3)
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--grpo-steps", type=int, default=30)
+    p.add_argument("--grpo-lr", type=float, default=2e-4)
+    p.add_argument("--grpo-batch", type=int, default=8, help="completions a step")
+    p.add_argument("--num-generations", type=int, default=4)
+    p.add_argument("--grpo-temperature", type=float, default=0.6)
+    p.add_argument("--reward-time-limit", type=float, default=3.0)
+    p.add_argument("--reward-timeout", type=float, default=20.0)
+    p.add_argument("--eval-time-limit", type=float, default=30.0)
+    p.add_argument("--eval-temperature", type=float, default=0.0)
+    p.add_argument("--eval-batch", type=int, default=16)
+    p.add_argument("--workers", type=int, default=2, help="reward and evaluation pool workers")
+    p.add_argument(
+        "--stages",
+        nargs="*",
+        default=list(STAGE_LABELS),
+        choices=list(STAGE_LABELS),
+        help="stages to run (the others are read from --out where done)",
+    )
+    p.add_argument("--force", action="store_true", help="redo stages already done")
+    return p
+
+
+def max_lengths(fmt: str) -> tuple[int, int]:
+    """(training sequence length, completion length) a format needs with the short prompt: a
+    mission answer is at most ~550 tokens of the tiny tokenizer, a Python program ~2,100."""
+    return (1280, 768) if fmt == "dsl" else (3072, 2304)
+
+
+def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict], base: Path):
+    """Every stage of one format; returns its stage records."""
+    import torch
+
+    from m3pdsl.evaluate.generators import TransformersGenerator
+    from m3pdsl.evaluate.harness import evaluate
+    from training.data import select, to_dataset
+    from training.grpo import train_grpo
+    from training.sft import train_sft
+
+    torch.set_num_threads(a.threads)
+    root = Path(a.out) / fmt
+    seq_len, completion_len = max_lengths(fmt)
+    stages: dict[str, Any] = {}
+
+    def ckpt(name: str) -> Path:
+        return root / name
+
+    def run(name: str, fn) -> None:
+        path = ckpt(name)
+        if name not in a.stages:
+            if not _done(path):
+                _log(f"{fmt}: {name} not asked for and not done: the later stages wait for it")
+                raise _Stop
+            stages[name] = _stage_info(path)
+            return
+        if _done(path) and not a.force:
+            _log(f"{fmt}: {name} already done in {path}: skipped (--force redoes it)")
+            stages[name] = _stage_info(path)
+            return
+        if path.exists() and path.is_dir():
+            shutil.rmtree(path)
+        _log(f"{fmt}: {STAGE_LABELS[name]}")
+        clock = CpuClock.start()
+        info = fn(path)
+        info["stage_cpu_s"] = round(clock.cpu_s(), 1)
+        info["stage_wall_s"] = round(clock.wall_s(), 1)
+        info["label"] = STAGE_LABELS[name]
+        if name.startswith("eval"):
+            path.with_suffix(".json").write_text(json.dumps(info, indent=2, default=str))
+        else:
+            write_info(path, info)
+        stages[name] = info
+        _log(f"{fmt}: {name} done: {info['stage_cpu_s'] / 60:.1f} CPU-min")
+
+    def warmup(path: Path) -> dict:
+        return train_sft(
+            base,
+            to_dataset(train, fmt, "short"),
+            path,
+            lora=False,
+            num_train_epochs=a.warmup_epochs if fmt == "dsl" else a.python_warmup_epochs,
+            learning_rate=a.warmup_lr,
+            per_device_train_batch_size=a.warmup_batch,
+            gradient_accumulation_steps=1,
+            max_length=seq_len,
+            logging_steps=20,
+            # batches of like lengths: less padding, the same samples each epoch
+            train_sampling_strategy="group_by_length",
+        )
+
+    def sft_stage(path: Path) -> dict:
+        return train_sft(
+            ckpt("warmup"),
+            to_dataset(sft, fmt, "short"),
+            path,
+            lora=True,
+            num_train_epochs=a.sft_epochs,
+            learning_rate=a.sft_lr,
+            per_device_train_batch_size=a.batch_size,
+            gradient_accumulation_steps=1,
+            max_length=seq_len,
+            logging_steps=5,
+        )
+
+    def grpo_stage(path: Path) -> dict:
+        prompts = select(train, families=a.grpo_families) if a.grpo_families else train
+        return train_grpo(
+            ckpt("sft"),
+            to_dataset(prompts, fmt, "short", with_target=False),
+            path,
+            fmt,
+            reward_workers=a.workers,
+            reward_time_limit=a.reward_time_limit,
+            reward_timeout=a.reward_timeout,
+            max_steps=a.grpo_steps,
+            learning_rate=a.grpo_lr,
+            per_device_train_batch_size=a.grpo_batch,
+            num_generations=a.num_generations,
+            max_completion_length=completion_len,
+            temperature=a.grpo_temperature,
+            logging_steps=1,
+        )
+
+    def eval_stage(model_name: str):
+        def go(path: Path) -> dict:
+            gen = TransformersGenerator(
+                str(ckpt(model_name)),
+                max_new_tokens=completion_len,
+                temperature=a.eval_temperature,
+                top_p=0.95 if a.eval_temperature > 0 else 1.0,
+                retries=1 if a.eval_temperature > 0 else 0,  # greedy: a retry repeats itself
+                batch_size=a.eval_batch,
+            )
+            res = evaluate(
+                evals,
+                gen,
+                fmt,
+                workers=a.workers,
+                time_limit=a.eval_time_limit,
+                environment=False,
+                system="",
+                batch_size=a.eval_batch,
+            )
+            return {"stage": "eval", "model": str(ckpt(model_name)), **res.to_json()}
+
+        return go
+
+    try:
+        run("warmup", warmup)
+        run("sft", sft_stage)
+        run("eval_sft", eval_stage("sft"))
+        run("grpo", grpo_stage)
+        run("eval_grpo", eval_stage("grpo"))
+    except _Stop:
+        pass
+    return stages
+
+
+def _sr(ev: dict | None, key: str) -> float | None:
+    if not ev:
+        return None
+    m = ev["metrics"]
+    return m[key]["sr"] if key in ("single_modal", "multi_modal") else m["all"][key]
+
+
+def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
+    """The side-by-side table and its JSON."""
+    rows, out = [], {}
+    for fmt, st in results.items():
+        train_cpu = sum(st[k].get("stage_cpu_s", 0.0) for k in ("warmup", "sft", "grpo") if k in st)
+        eval_cpu = sum(st[k].get("stage_cpu_s", 0.0) for k in ("eval_sft", "eval_grpo") if k in st)
+        e1, e2 = st.get("eval_sft"), st.get("eval_grpo")
+        rec = {
+            "sr_single_sft": _sr(e1, "single_modal"),
+            "sr_multi_sft": _sr(e1, "multi_modal"),
+            "sr_all_sft": _sr(e1, "sr"),
+            "api_sft": _sr(e1, "api"),
+            "exec_sft": _sr(e1, "exec"),
+            "sr_single_grpo": _sr(e2, "single_modal"),
+            "sr_multi_grpo": _sr(e2, "multi_modal"),
+            "sr_all_grpo": _sr(e2, "sr"),
+            "api_grpo": _sr(e2, "api"),
+            "exec_grpo": _sr(e2, "exec"),
+            "train_cpu_min": round((train_cpu + tok_cpu_s) / 60, 1),
+            "eval_cpu_min": round(eval_cpu / 60, 1),
+            "total_cpu_min": round((train_cpu + eval_cpu + tok_cpu_s) / 60, 1),
+            "stage_cpu_min": {k: round(v.get("stage_cpu_s", 0.0) / 60, 2) for k, v in st.items()},
+            "stage_wall_min": {k: round(v.get("stage_wall_s", 0.0) / 60, 2) for k, v in st.items()},
+            "n_eval": (e2 or e1 or {}).get("config", {}).get("n"),
+        }
+        out[fmt] = rec
+        rows.append((fmt, rec))
+
+    def f(x) -> str:
+        return "  -  " if x is None else f"{x:5.1f}"
+
+    head = (
+        "| format | SR single SFT | SR single GRPO | SR multi SFT | SR multi GRPO | "
+        "API SFT/GRPO | Exec SFT/GRPO | train CPU-min | eval CPU-min |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+    )
+    body = "".join(
+        f"| {fmt} | {f(r['sr_single_sft'])} | {f(r['sr_single_grpo'])} | {f(r['sr_multi_sft'])} "
+        f"| {f(r['sr_multi_grpo'])} | {f(r['api_sft'])} / {f(r['api_grpo'])} "
+        f"| {f(r['exec_sft'])} / {f(r['exec_grpo'])} | {r['train_cpu_min']:.1f} "
+        f"| {r['eval_cpu_min']:.1f} |\n"
+        for fmt, r in rows
+    )
+    return head + body, out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from m3pdsl.lm.tiny import build_tiny
+    from training.data import load_split, select
+
+    a = build_parser().parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    need_py = "python" in a.formats
+    train = load_split(
+        a.bench, "grpo", families=a.families, limit=a.train_limit, need_programs=need_py
+    )
+    sft_ids = {s["id"] for s in load_split(a.bench, "sft")}
+    sft = [s for s in train if s["id"] in sft_ids] or select(train, limit=100)
+    evals = load_split(
+        a.bench,
+        "eval",
+        families=a.eval_families or a.families,
+        limit=a.eval_limit,
+        need_programs=need_py,
+    )
+    _log(
+        f"{len(train)} grpo-split samples ({len(sft)} of them the sft split), "
+        f"{len(evals)} eval samples; formats {', '.join(a.formats)}; size {a.size}"
+    )
+    base = out / "base"
+    tok_cpu = 0.0
+    if not (base / "config.json").exists() or ("tokenizer" in a.stages and a.force):
+        clock = CpuClock.start()
+        _log(STAGE_LABELS["tokenizer"])
+        build_tiny(base, train, size=a.size, vocab_size=a.vocab_size, formats=a.formats)
+        tok_cpu = clock.cpu_s()
+        (base / "demo_base.json").write_text(json.dumps({"cpu_s": tok_cpu}))
+    elif (base / "demo_base.json").exists():
+        tok_cpu = json.loads((base / "demo_base.json").read_text())["cpu_s"]
+    results = {fmt: run_format(fmt, a, train, sft, evals, base) for fmt in a.formats}
+    table, summary = summarize(results, tok_cpu)
+    doc = {
+        "command": " ".join(["python -m training.demo_cpu", *(argv or sys.argv[1:])]),
+        "settings": vars(a),
+        "stages": STAGE_LABELS,
+        "notes": [
+            "prompt: the short one (instruction only, no system turn, no ENVIRONMENT block)",
+            "learning rates are a tiny model's, not the paper's (2e-4 SFT, 2e-6 GRPO for an 8B "
+            "LoRA)",
+            f"GRPO ran {a.grpo_steps} steps (paper: 800); reward solver time limit "
+            f"{a.reward_time_limit:g} s, scoring killed after {a.reward_timeout:g} s",
+            f"evaluation: temperature {a.eval_temperature:g}, solver time limit "
+            f"{a.eval_time_limit:g} s",
+            "CPU minutes: this process and its finished children (pool workers), per stage",
+        ],
+        "summary": summary,
+        "wall_min": round((time.perf_counter() - t0) / 60, 1),
+        "hostname_cpus": os.cpu_count(),
+    }
+    (out / "demo.json").write_text(json.dumps(doc, indent=2, default=str))
+    print()
+    for k in ("warmup", "sft", "grpo"):
+        print(f"  {STAGE_LABELS[k]}")
+    print()
+    print(table)
+    print(f"JSON: {out / 'demo.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

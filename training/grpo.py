@@ -1,0 +1,313 @@
+"""Stage 2: GRPO with solver-verified rewards, TRL's `GRPOTrainer`.
+
+The paper's GRPO table (M3P-R1, appendix "Fine-tuning Detail") is the default (`PAPER_GRPO`):
+800 steps, per-device batch 4 with 4 generations per prompt, learning rate 2e-6, no KL term
+(beta 0), no accumulation, AdamW, a linear schedule with 10% warmup, weight decay 0.001,
+sampling at temperature 0.6 with top-p 0.95, top-k 50 and min-p 0.1, bf16, and the rewards
+weighted 1 (format), 2 (API coverage), 1 (exec), 1 (correctness). The loss is TRL's `"grpo"`
+(each completion's token mean, then the group mean: the paper's 1/G sum 1/T_i sum_t), the
+advantage the group-normalized reward ((r - mean) / std within the group, `scale_rewards=
+"group"`).
+
+Two settings of the table do not carry over as such: the paper's 8192-token sequence length is
+prompt and completion together, and TRL 1.x caps only the completion (`max_completion_length`,
+default here 4096: the paper prompt with the ENVIRONMENT block is ~1,500 tokens for Qwen's
+tokenizer, the longest reference answer ~2,000); and the paper stops at `</call>` or EOS,
+where this schema has no `</call>` (the answer ends with `</code>`, then the chat template's
+end of turn, `<|im_end|>`, which is the EOS the trainer stops at).
+
+The rewards (`training.rewards.RewardScorer`) score each completion once in a warm, killable
+process pool; a scoring past `--reward-timeout` seconds is killed and scores 0.
+
+    python -m training.grpo --bench BENCH --format dsl --model SFT_ADAPTER --out OUT
+    python -m training.grpo ... --use-vllm --grammar      # vLLM colocate, grammar-constrained
+
+`--model` is a full-weights folder (a new LoRA adapter is trained on it, or every weight with
+`--full`) or an SFT adapter folder (training continues that adapter, as the paper's stage 2
+continues stage 1's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from training.common import (
+    LORA_ALPHA,
+    LORA_R,
+    CpuClock,
+    absolute_name,
+    load_model,
+    load_tokenizer,
+    lora_config,
+    precision_kwargs,
+    write_info,
+)
+from training.rewards import PAPER_REWARD_WEIGHTS, RewardScorer
+
+PAPER_GRPO: dict[str, Any] = {
+    "max_steps": 800,
+    "per_device_train_batch_size": 4,
+    "num_generations": 4,
+    "max_completion_length": 4096,
+    "learning_rate": 2e-6,
+    "beta": 0.0,
+    "gradient_accumulation_steps": 1,
+    "optim": "adamw_torch",
+    "lr_scheduler_type": "linear",
+    "warmup_steps": 0.1,  # transformers 5: a float in [0, 1) is a ratio of the total steps
+    "weight_decay": 0.001,
+    "temperature": 0.6,
+    "top_p": 0.95,
+    "top_k": 50,
+    "min_p": 0.1,
+    "reward_weights": list(PAPER_REWARD_WEIGHTS),
+    "loss_type": "grpo",
+    "scale_rewards": "group",
+}
+
+# Reward scoring: the solver's time limit and the wall-clock limit of one scoring. The bench's
+# UAV solves take 1 to 20 s; a short limit keeps a step's rewards bounded (a plan the solver
+# has not finished by then scores as the solver left it).
+REWARD_TIME_LIMIT = 10.0
+REWARD_TIMEOUT = 40.0
+
+
+def grpo_config(
+    out_dir: str | os.PathLike,
+    *,
+    use_vllm: bool = False,
+    vllm_mode: str = "colocate",
+    grammar: bool = False,
+    fmt: str = "dsl",
+    tokenizer=None,
+    **overrides: Any,
+):
+    """A `GRPOConfig` with the paper's settings, then `overrides` (any `GRPOConfig` field).
+    `use_vllm` generates with vLLM, colocated on the training GPUs (`vllm_mode="colocate"`) or
+    on a `trl vllm-serve` server (`"server"`); `grammar` constrains its
+    decoding to the answer's grammar (`training.grammar`; the `tokenizer` says which answer
+    tags are single tokens)."""
+    from trl import GRPOConfig
+
+    kwargs: dict[str, Any] = {
+        **PAPER_GRPO,
+        **precision_kwargs(),
+        "output_dir": str(out_dir),
+        "save_strategy": "no",  # the final checkpoint is saved by train_grpo
+        "logging_steps": 1,
+        "report_to": "none",
+        "seed": 0,
+    }
+    if use_vllm:
+        if vllm_mode not in ("colocate", "server"):
+            raise ValueError(f"vllm_mode must be colocate or server, got {vllm_mode!r}")
+        kwargs.update({"use_vllm": True, "vllm_mode": vllm_mode})
+    if grammar:
+        if not use_vllm:
+            raise ValueError("grammar-constrained generation needs vLLM (--use-vllm)")
+        from training.grammar import vllm_generation_kwargs
+
+        kwargs["generation_kwargs"] = {
+            **(overrides.pop("generation_kwargs", None) or {}),
+            **vllm_generation_kwargs(fmt, tokenizer),
+        }
+        # TRL refuses the importance-sampling correction under structured outputs unless vLLM
+        # returns each token's candidate set (vLLM >= 0.28): see GRPOConfig's docs
+        kwargs.setdefault("vllm_importance_sampling_correction", False)
+    kwargs.update(overrides)
+    return GRPOConfig(**kwargs)
+
+
+def train_grpo(
+    model_dir: str | os.PathLike,
+    train_dataset,
+    out_dir: str | os.PathLike,
+    fmt: str = "dsl",
+    *,
+    lora: bool = True,
+    lora_r: int = LORA_R,
+    lora_alpha: int = LORA_ALPHA,
+    reward_workers: int = 2,
+    reward_time_limit: float = REWARD_TIME_LIMIT,
+    reward_timeout: float = REWARD_TIMEOUT,
+    use_vllm: bool = False,
+    vllm_mode: str = "colocate",
+    grammar: bool = False,
+    callbacks: Sequence | None = None,
+    scorer: RewardScorer | None = None,
+    **config: Any,
+) -> dict:
+    """GRPO on `model_dir` (full weights, or an adapter folder whose adapter keeps training)
+    over a dataset of `training.data.to_dataset` rows (the prompt and `sample_json` are read);
+    the checkpoint goes to `out_dir`. Returns the info written beside it. A `scorer` passed in
+    is used (and left open); otherwise one is made and closed here."""
+    from trl import GRPOTrainer
+
+    if "sample_json" not in train_dataset.column_names:
+        raise ValueError("the GRPO dataset needs a sample_json column (training.data.to_dataset)")
+    clock = CpuClock.start()
+    tok = load_tokenizer(model_dir)
+    model = load_model(model_dir, trainable_adapter=True)
+    absolute_name(model)
+    is_peft = hasattr(model, "peft_config")
+    peft_config = lora_config(lora_r, lora_alpha) if lora and not is_peft else None
+    args = grpo_config(
+        out_dir,
+        use_vllm=use_vllm,
+        vllm_mode=vllm_mode,
+        grammar=grammar,
+        fmt=fmt,
+        tokenizer=tok,
+        **config,
+    )
+    own = scorer is None
+    scorer = scorer or RewardScorer(
+        fmt, workers=reward_workers, time_limit=reward_time_limit, timeout=reward_timeout
+    )
+    ds = train_dataset.remove_columns(
+        [c for c in train_dataset.column_names if c not in ("prompt", "sample_json", "sample_id")]
+    )
+    try:
+        trainer = GRPOTrainer(
+            model=model,
+            reward_funcs=scorer.reward_funcs(),
+            args=args,
+            train_dataset=ds,
+            processing_class=tok,
+            peft_config=peft_config,
+            callbacks=list(callbacks or []),
+        )
+        trainer.train()
+        trainer.save_model(str(out_dir))
+        tok.save_pretrained(str(out_dir))
+    finally:
+        if own:
+            scorer.close()
+    history = trainer.state.log_history
+    info = {
+        "stage": "grpo",
+        "format": fmt,
+        "model": str(model_dir),
+        "lora": bool(peft_config is not None or is_peft),
+        "samples": len(ds),
+        "steps": trainer.state.global_step,
+        "rewards": [
+            {k: v for k, v in h.items() if k.startswith("rewards/") or k in ("reward", "step")}
+            for h in history
+            if "reward" in h
+        ],
+        "reward_stats": dict(scorer.stats),
+        "reward_time_limit": reward_time_limit,
+        "reward_timeout": reward_timeout,
+        "config": {k: getattr(args, k) for k in (*PAPER_GRPO, "bf16", "use_cpu", "use_vllm")},
+        "overrides": config,
+        "cpu_s": round(clock.cpu_s(), 1),
+        "wall_s": round(clock.wall_s(), 1),
+    }
+    write_info(out_dir, info)
+    return info
+
+
+def cpu_tiny_overrides() -> dict[str, Any]:
+    """What a tiny model on the CPU gets instead of the paper's 8B settings: a learning rate for
+    a small network (2e-6 moves a tiny model nowhere in the few steps a CPU affords), 2 prompts
+    a step, completions cut at 640 tokens (a mission fits in ~550; Python programs need the
+    `--max-completion-length` raised)."""
+    return {
+        "learning_rate": 2e-5,
+        "per_device_train_batch_size": 8,
+        "num_generations": 4,
+        "max_completion_length": 640,
+        "max_steps": 20,
+        "logging_steps": 1,
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m training.grpo",
+        description="GRPO with the paper's four solver-verified rewards (stage 2).",
+    )
+    p.add_argument("--bench", required=True, help="bench folder (grpo.jsonl, ...)")
+    p.add_argument("--split", default="grpo", help="split to train on (default: grpo)")
+    p.add_argument("--format", default="dsl", choices=("dsl", "python"), dest="fmt")
+    p.add_argument("--model", required=True, help="full-weights folder or SFT adapter folder")
+    p.add_argument("--out", required=True, help="checkpoint folder to write")
+    p.add_argument("--prompt-style", default=None, choices=("paper", "short"))
+    p.add_argument("--families", nargs="*", default=None, help="only these families")
+    p.add_argument("--modal", default=None, choices=("single", "multi"))
+    p.add_argument("--limit", type=int, default=None, help="the first N samples")
+    p.add_argument("--full", action="store_true", help="train all weights (no LoRA)")
+    p.add_argument("--lora-r", type=int, default=LORA_R)
+    p.add_argument("--lora-alpha", type=int, default=LORA_ALPHA)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--batch-size", type=int, default=None, help="completions per device step")
+    p.add_argument("--num-generations", type=int, default=None)
+    p.add_argument("--max-completion-length", type=int, default=None)
+    p.add_argument("--temperature", type=float, default=None)
+    p.add_argument("--reward-workers", type=int, default=2)
+    p.add_argument("--reward-time-limit", type=float, default=REWARD_TIME_LIMIT)
+    p.add_argument("--reward-timeout", type=float, default=REWARD_TIMEOUT)
+    p.add_argument("--use-vllm", action="store_true", help="generate with vLLM")
+    p.add_argument("--vllm-mode", default="colocate", choices=("colocate", "server"))
+    p.add_argument("--vllm-server-base-url", default=None, help="server mode: the server's URL")
+    p.add_argument("--grammar", action="store_true", help="vLLM structured outputs: the grammar")
+    p.add_argument("--vllm-gpu-memory-utilization", type=float, default=None)
+    p.add_argument(
+        "--cpu-tiny",
+        action="store_true",
+        help="settings for a tiny model on the CPU (short prompt, lr 2e-5, 640 tokens, 20 steps)",
+    )
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from training.data import load_split, to_dataset
+
+    a = build_parser().parse_args(argv)
+    style = a.prompt_style or ("short" if a.cpu_tiny else "paper")
+    samples = load_split(a.bench, a.split, families=a.families, modal=a.modal, limit=a.limit)
+    overrides: dict[str, Any] = cpu_tiny_overrides() if a.cpu_tiny else {}
+    for key, val in (
+        ("max_steps", a.max_steps),
+        ("learning_rate", a.lr),
+        ("per_device_train_batch_size", a.batch_size),
+        ("num_generations", a.num_generations),
+        ("max_completion_length", a.max_completion_length),
+        ("temperature", a.temperature),
+        ("vllm_gpu_memory_utilization", a.vllm_gpu_memory_utilization),
+        ("vllm_server_base_url", a.vllm_server_base_url),
+    ):
+        if val is not None:
+            overrides[key] = val
+    info = train_grpo(
+        a.model,
+        to_dataset(samples, a.fmt, style, with_target=False),
+        a.out,
+        a.fmt,
+        lora=not a.full,
+        lora_r=a.lora_r,
+        lora_alpha=a.lora_alpha,
+        reward_workers=a.reward_workers,
+        reward_time_limit=a.reward_time_limit,
+        reward_timeout=a.reward_timeout,
+        use_vllm=a.use_vllm,
+        vllm_mode=a.vllm_mode,
+        grammar=a.grammar,
+        **overrides,
+    )
+    last = info["rewards"][-1] if info["rewards"] else {}
+    print(
+        f"GRPO done: {info['steps']} steps, last reward {last.get('reward', float('nan')):.3f}, "
+        f"{info['cpu_s'] / 60:.1f} CPU-min; checkpoint in {a.out}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
