@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from m3pdsl.backends import SolveResult, Status, solve
+from m3pdsl.backends import SolveResult, Status, rows_infeasible, solve
+from m3pdsl.backends.solve import HAND_PROBE_SHARE, PROBE_TIME_S
 from m3pdsl.compiler.lower import Lowered, LoweringError, lower
 from m3pdsl.ir import models as ir
 from m3pdsl.verify import Verdict
@@ -101,16 +102,24 @@ def solve_mission(
     times = {"regions": lowered.region_time_s, "compile": t1 - t0 - lowered.region_time_s}
     if lowered.infeasible is not None:
         return MissionSolution(Status.INFEASIBLE, lowered.infeasible, lowered, times=times)
+    reason = hands_alone(mission, lowered, time_limit, backend, solver)
+    t1b = time.perf_counter()
+    times["probe"] = t1b - t1
+    if reason is not None:
+        times["solve"] = times.pop("probe")
+        return MissionSolution(
+            Status.INFEASIBLE, f"{reason} (proved by the hand's grasp alone)", lowered, times=times
+        )
     result = solve(
         lowered.model,
         backend=backend,
         solver=solver,
-        time_limit=time_limit,
+        time_limit=None if time_limit is None else max(time_limit - (t1b - t1), 0.1 * time_limit),
         gap=gap,
         threads=threads,
     )
     t2 = time.perf_counter()
-    times["solve"] = t2 - t1
+    times["solve"] = t2 - t1  # the hands-alone check included ("probe" says how much of it)
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
     if result.status is Status.INFEASIBLE:
         out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"
@@ -334,27 +343,14 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
     )
 
 
-_PROBE_TIME_S = 10.0
-
-
 def _agent_alone(mission: ir.Mission) -> str | None:
     """Solve each agent on its own (its fixed points kept, couplings to others dropped, no
     objective); the first one that is infeasible even alone is the reason, in its own terms."""
     for a in mission.agents:
         if isinstance(a, ir.GripperAgent | ir.FingersAgent):
-            hand = ir.FingersAgent(
-                name=a.name,
-                object=a.object,
-                count=a.count or 2,
-                friction=a.friction,
-                resolution=a.resolution,
-            )
+            hand = _hand_of(a)
             if _infeasible_alone(mission, hand):
-                return (
-                    f"no {hand.count} contacts on `{a.object}` hold it in force closure with "
-                    f"friction {a.friction:g} (among the candidates sampled on its boundary): "
-                    "give more contacts (`count`), a higher `friction` or a finer `resolution`"
-                )
+                return _no_closure(hand)
         if isinstance(a, ir.UavAgent) and len(mission.agents) == 1:
             continue
         if _infeasible_alone(mission, a):
@@ -392,7 +388,52 @@ def _agent_alone(mission: ir.Mission) -> str | None:
     return None
 
 
-def _infeasible_alone(mission: ir.Mission, agent) -> bool:
+def _hand_of(a: ir.GripperAgent | ir.FingersAgent) -> ir.FingersAgent:
+    """The hand of a gripper or fingers agent on its own: its contact selection, wrench and
+    force-closure blocks are lowered exactly as in the agent (same candidates, friction and
+    robustness floor; a gripper's tip tie to its chain dropped)."""
+    return ir.FingersAgent(
+        name=a.name,
+        object=a.object,
+        count=a.count or 2,
+        friction=a.friction,
+        resolution=a.resolution,
+    )
+
+
+def _no_closure(hand: ir.FingersAgent) -> str:
+    return (
+        f"no {hand.count} contacts on `{hand.object}` hold it in force closure with "
+        f"friction {hand.friction:g} (among the candidates sampled on its boundary): "
+        "give more contacts (`count`), a higher `friction` or a finer `resolution`"
+    )
+
+
+def hands_alone(
+    mission: ir.Mission,
+    lowered: Lowered,
+    time_limit: float | None,
+    backend: str = DEFAULT_BACKEND,
+    solver: str = DEFAULT_SOLVER,
+) -> str | None:
+    """Before the joint MIP of a mission where a hand (fingers or gripper) shares the model with
+    other agents: solve the rows of each hand's grasp alone (contact selection, wrench, force
+    closure), a small MILP. They are a subset of the joint model's rows, so a grasp that cannot
+    close alone proves the whole mission infeasible, which the joint MIP often cannot prove
+    within its time limit (the drone's and the arm's binaries hide it). Returns the reason, or
+    None (the grasp closes alone, or the check ran out of its share of the time)."""
+    if len(mission.agents) < 2 or not lowered.grasps:
+        return None
+    share = HAND_PROBE_SHARE / len(lowered.grasps)
+    limit = PROBE_TIME_S if time_limit is None else share * time_limit
+    agents = {a.name: a for a in mission.agents}
+    for name, g in lowered.grasps.items():
+        if rows_infeasible(lowered.model, set(g.blocks).__contains__, backend, solver, limit):
+            return _no_closure(_hand_of(agents[name]))
+    return None
+
+
+def _infeasible_alone(mission: ir.Mission, agent, time_limit: float = PROBE_TIME_S) -> bool:
     fields = {}
     for q in ("start", "goal", "base", "target", "left", "right"):
         v = getattr(agent, q, None)
@@ -412,5 +453,5 @@ def _infeasible_alone(mission: ir.Mission, agent) -> bool:
         return False
     if low.infeasible is not None:
         return True
-    res = solve(low.model, time_limit=_PROBE_TIME_S)
+    res = solve(low.model, time_limit=time_limit)
     return res.status is Status.INFEASIBLE

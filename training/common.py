@@ -170,3 +170,24 @@ __all__ = [
     "precision_kwargs",
     "write_info",
 ]
+
+
+def add_stage_arguments(p, split: str, model_help: str) -> None:
+    """The command-line arguments the SFT and GRPO stages share: the data, the model, LoRA."""
+    p.add_argument("--bench", required=True, help="bench folder (sft.jsonl, grpo.jsonl, ...)")
+    p.add_argument("--split", default=split, help=f"split to train on (default: {split})")
+    p.add_argument("--format", default="dsl", choices=("dsl", "python"), dest="fmt")
+    p.add_argument("--model", required=True, help=model_help)
+    p.add_argument("--out", required=True, help="checkpoint folder to write")
+    p.add_argument("--prompt-style", default=None, choices=("paper", "short"))
+    p.add_argument("--families", nargs="*", default=None, help="only these families")
+    p.add_argument("--modal", default=None, choices=("single", "multi"))
+    p.add_argument("--limit", type=int, default=None, help="the first N samples")
+    p.add_argument("--full", action="store_true", help="train all weights (no LoRA)")
+    p.add_argument("--lora-r", type=int, default=LORA_R)
+    p.add_argument("--lora-alpha", type=int, default=LORA_ALPHA)
+
+
+def given(pairs) -> dict[str, Any]:
+    """The `(config key, argument value)` pairs whose value was given (not None)."""
+    return {key: val for key, val in pairs if val is not None}

@@ -3,12 +3,14 @@ then GRPO with the solver-verified rewards, evaluated on the bench's eval split 
 
 No weights can be downloaded here, so the model starts random: a tokenizer trained on the
 project's own corpus (the GRPO split's instructions, missions and programs; never the eval
-split) and a tiny Qwen3 (`m3pdsl.lm.tiny`). The stages, per format (`dsl`, `python`):
+split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stages, per format
+(`dsl`, `python`):
 
 - stage 0, supervised warm-up (full weights): every reference answer of the GRPO split (which
-  holds the SFT split) for `--warmup-epochs`. Not in the paper: its base model is pretrained, a
-  random one learns nothing from 100 demonstrations.
-- stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split.
+  holds the SFT split) for `--warmup-epochs` (`--python-warmup-epochs`). Not in the paper: its
+  base model is pretrained, a random one learns nothing from 100 demonstrations.
+- stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split's
+  samples among them.
 - evaluation "after SFT" (stages 0 and 1).
 - stage 2, GRPO (TRL's `GRPOTrainer`, the paper's four rewards weighted 1, 2, 1, 1, no KL term,
   4 generations a prompt, temperature 0.6, top-p 0.95, top-k 50, min-p 0.1), continuing the
@@ -16,22 +18,30 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`). The stages, per format (`dsl`, `pyth
   solver time limit.
 - evaluation "after GRPO".
 
+By default the run keeps to the five single-modal families (train and eval): the budget is
+60 CPU-minutes for the mission language, and the goal is single-modal SR; `--families` with no
+names trains and evaluates on all 13.
+
 What differs from the paper, and why: the prompt is the short one (the instruction alone, which
 states every number; the system prompt and the ENVIRONMENT block would triple the sequence for
-a model that cannot use them); learning rates are a tiny model's (1e-3 for the warm-up and the
-LoRA SFT, `--grpo-lr` for GRPO; the paper's 2e-4 and 2e-6 are for LoRA on a pretrained 8B);
-GRPO runs `--grpo-steps` steps, not 800; fp32, not bf16. Evaluation decodes greedily by default
-(`--eval-temperature 0.6` is the paper's protocol) with the harness of `m3pdsl.evaluate`.
+a model that cannot use them); learning rates are a tiny model's (3e-3 for the warm-up, 1e-3 for
+the LoRA SFT, `--grpo-lr` 2e-4 for GRPO's LoRA; the paper's 2e-4 and 2e-6 are for LoRA on a
+pretrained 8B); GRPO runs `--grpo-steps` steps, not 800, of 2 prompts x 4 generations; fp32, not
+bf16. Evaluation decodes greedily by default (`--eval-temperature 0.6` is the paper's protocol)
+with the harness of `m3pdsl.evaluate`.
 
 CPU time is that of this process and its finished children (the reward and evaluation pools'
-workers, closed after each stage), per stage. Torch runs one thread (`--threads`): on two
-shared cores a second thread's spin-waits make every step several times slower.
+workers, closed after each stage), per stage; the tokenizer's is counted in each format's
+training time. Torch runs one thread (`--threads`): on two shared cores a second thread's
+spin-waits make every step several times slower.
 
     python -m training.demo_cpu --bench /work/bench_full --out /tmp/m3p_demo
     python -m training.demo_cpu ... --formats dsl --families uav ik --grpo-steps 10  # a piece
 
 Each stage's output is kept under `--out`; a rerun skips the stages already done (`--force`
-redoes them), so the demo can be run in pieces. The table and `demo.json` are written at the end.
+redoes them), so the demo can be run in pieces (the two formats in two processes, say, after a
+`--stages tokenizer` run has built the shared tokenizer and initial model; `--stages` with no
+names then only reads what is done and prints the table). `demo.json` is written at the end.
 """
 
 from __future__ import annotations
@@ -58,6 +68,14 @@ STAGE_LABELS = {
     "grpo": "stage 2: GRPO with the four solver rewards (continuing the LoRA adapter)",
     "eval_grpo": "evaluation after GRPO on the eval split",
 }
+AUGMENTED_WARMUP = (
+    "stage 0: supervised warm-up on grpo-split references and number-perturbed variants of "
+    "them, a fresh variant of each sample per epoch (full weights)"
+)
+
+
+def _label(name: str, a) -> str:
+    return AUGMENTED_WARMUP if name == "warmup" and a.augment else STAGE_LABELS[name]
 
 
 class _Stop(Exception):
@@ -113,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
         "about what the missions' 28 do)",
     )
     p.add_argument("--warmup-lr", type=float, default=3e-3)
+    p.add_argument(
+        "--augment",
+        action="store_true",
+        help="warm-up on number-perturbed variants (training.augment): one fresh variant of "
+        "every sample per epoch, so that the model copies numbers instead of memorizing them",
+    )
     p.add_argument("--warmup-batch", type=int, default=4)
     p.add_argument("--sft-epochs", type=float, default=1.0)
     p.add_argument("--sft-lr", type=float, default=1e-3)
@@ -177,12 +201,12 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             return
         if path.exists() and path.is_dir():
             shutil.rmtree(path)
-        _log(f"{fmt}: {STAGE_LABELS[name]}")
+        _log(f"{fmt}: {_label(name, a)}")
         clock = CpuClock.start()
         info = fn(path)
         info["stage_cpu_s"] = round(clock.cpu_s(), 1)
         info["stage_wall_s"] = round(clock.wall_s(), 1)
-        info["label"] = STAGE_LABELS[name]
+        info["label"] = _label(name, a)
         if name.startswith("eval"):
             path.with_suffix(".json").write_text(json.dumps(info, indent=2, default=str))
         else:
@@ -191,12 +215,20 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
         _log(f"{fmt}: {name} done: {info['stage_cpu_s'] / 60:.1f} CPU-min")
 
     def warmup(path: Path) -> dict:
+        epochs = a.warmup_epochs if fmt == "dsl" else a.python_warmup_epochs
+        rows = train
+        if a.augment:
+            from training.augment import augmented
+
+            variants = max(1, round(epochs))
+            rows = augmented(train, variants, seed=0)
+            epochs = epochs / variants
         return train_sft(
             base,
-            to_dataset(train, fmt, "short"),
+            to_dataset(rows, fmt, "short"),
             path,
             lora=False,
-            num_train_epochs=a.warmup_epochs if fmt == "dsl" else a.python_warmup_epochs,
+            num_train_epochs=epochs,
             learning_rate=a.warmup_lr,
             per_device_train_batch_size=a.warmup_batch,
             gradient_accumulation_steps=1,
@@ -385,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (out / "demo.json").write_text(json.dumps(doc, indent=2, default=str))
     print()
     for k in ("warmup", "sft", "grpo"):
-        print(f"  {STAGE_LABELS[k]}")
+        print(f"  {_label(k, a)}")
     print()
     print(table)
     print(f"JSON: {out / 'demo.json'}")

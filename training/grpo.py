@@ -40,6 +40,8 @@ from training.common import (
     LORA_R,
     CpuClock,
     absolute_name,
+    add_stage_arguments,
+    given,
     load_model,
     load_tokenizer,
     lora_config,
@@ -232,18 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m training.grpo",
         description="GRPO with the paper's four solver-verified rewards (stage 2).",
     )
-    p.add_argument("--bench", required=True, help="bench folder (grpo.jsonl, ...)")
-    p.add_argument("--split", default="grpo", help="split to train on (default: grpo)")
-    p.add_argument("--format", default="dsl", choices=("dsl", "python"), dest="fmt")
-    p.add_argument("--model", required=True, help="full-weights folder or SFT adapter folder")
-    p.add_argument("--out", required=True, help="checkpoint folder to write")
-    p.add_argument("--prompt-style", default=None, choices=("paper", "short"))
-    p.add_argument("--families", nargs="*", default=None, help="only these families")
-    p.add_argument("--modal", default=None, choices=("single", "multi"))
-    p.add_argument("--limit", type=int, default=None, help="the first N samples")
-    p.add_argument("--full", action="store_true", help="train all weights (no LoRA)")
-    p.add_argument("--lora-r", type=int, default=LORA_R)
-    p.add_argument("--lora-alpha", type=int, default=LORA_ALPHA)
+    add_stage_arguments(p, "grpo", "full-weights folder or SFT adapter folder")
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--batch-size", type=int, default=None, help="completions per device step")
@@ -273,18 +264,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     style = a.prompt_style or ("short" if a.cpu_tiny else "paper")
     samples = load_split(a.bench, a.split, families=a.families, modal=a.modal, limit=a.limit)
     overrides: dict[str, Any] = cpu_tiny_overrides() if a.cpu_tiny else {}
-    for key, val in (
-        ("max_steps", a.max_steps),
-        ("learning_rate", a.lr),
-        ("per_device_train_batch_size", a.batch_size),
-        ("num_generations", a.num_generations),
-        ("max_completion_length", a.max_completion_length),
-        ("temperature", a.temperature),
-        ("vllm_gpu_memory_utilization", a.vllm_gpu_memory_utilization),
-        ("vllm_server_base_url", a.vllm_server_base_url),
-    ):
-        if val is not None:
-            overrides[key] = val
+    overrides.update(
+        given(
+            (
+                ("max_steps", a.max_steps),
+                ("learning_rate", a.lr),
+                ("per_device_train_batch_size", a.batch_size),
+                ("num_generations", a.num_generations),
+                ("max_completion_length", a.max_completion_length),
+                ("temperature", a.temperature),
+                ("vllm_gpu_memory_utilization", a.vllm_gpu_memory_utilization),
+                ("vllm_server_base_url", a.vllm_server_base_url),
+            )
+        )
+    )
     info = train_grpo(
         a.model,
         to_dataset(samples, a.fmt, style, with_target=False),

@@ -29,6 +29,8 @@ from training.common import (
     LORA_R,
     CpuClock,
     absolute_name,
+    add_stage_arguments,
+    given,
     load_model,
     load_tokenizer,
     lora_config,
@@ -144,18 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m training.sft",
         description="SFT with LoRA on bench reference answers (the paper's stage 1).",
     )
-    p.add_argument("--bench", required=True, help="bench folder (sft.jsonl, grpo.jsonl, ...)")
-    p.add_argument("--split", default="sft", help="split to train on (default: sft)")
-    p.add_argument("--format", default="dsl", choices=("dsl", "python"), dest="fmt")
-    p.add_argument("--model", required=True, help="base model folder (HF) or adapter folder")
-    p.add_argument("--out", required=True, help="checkpoint folder to write")
-    p.add_argument("--prompt-style", default=None, choices=("paper", "short"))
-    p.add_argument("--families", nargs="*", default=None, help="only these families")
-    p.add_argument("--modal", default=None, choices=("single", "multi"))
-    p.add_argument("--limit", type=int, default=None, help="the first N samples")
-    p.add_argument("--full", action="store_true", help="train all weights (no LoRA)")
-    p.add_argument("--lora-r", type=int, default=LORA_R)
-    p.add_argument("--lora-alpha", type=int, default=LORA_ALPHA)
+    add_stage_arguments(p, "sft", "base model folder (HF) or adapter folder")
     p.add_argument("--epochs", type=float, default=None)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--lr", type=float, default=None)
@@ -184,16 +175,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         need_programs=a.fmt == "python",
     )
     overrides: dict[str, Any] = cpu_tiny_overrides() if a.cpu_tiny else {}
-    for key, val in (
-        ("num_train_epochs", a.epochs),
-        ("max_steps", a.max_steps),
-        ("learning_rate", a.lr),
-        ("per_device_train_batch_size", a.batch_size),
-        ("gradient_accumulation_steps", a.grad_accum),
-        ("max_length", a.max_length),
-    ):
-        if val is not None:
-            overrides[key] = val
+    overrides.update(
+        given(
+            (
+                ("num_train_epochs", a.epochs),
+                ("max_steps", a.max_steps),
+                ("learning_rate", a.lr),
+                ("per_device_train_batch_size", a.batch_size),
+                ("gradient_accumulation_steps", a.grad_accum),
+                ("max_length", a.max_length),
+            )
+        )
+    )
     info = train_sft(
         a.model,
         to_dataset(samples, a.fmt, style),

@@ -19,7 +19,7 @@ from m3pdsl.backends.registry import (
     solver_table,
 )
 from m3pdsl.backends.result import LicenseLimitError, SolverError, SolveResult, Status
-from m3pdsl.backends.solve import MILP_QP_MESSAGE, MIQP_STRATEGIES, solve
+from m3pdsl.backends.solve import MILP_QP_MESSAGE, MIQP_STRATEGIES, rows_infeasible, solve
 
 __all__ = [
     "BACKENDS",
@@ -44,6 +44,7 @@ __all__ = [
     "backend_names",
     "get_backend",
     "installed_pairs",
+    "rows_infeasible",
     "solve",
     "solver_table",
 ]

@@ -342,6 +342,25 @@ def _run(
     return total
 
 
+PROBE_TIME_S = 10.0  # a check of part of the rows, where no time limit is given
+HAND_PROBE_SHARE = 0.25  # the share of a solve's time limit its hands-alone checks may take
+
+
+def rows_infeasible(
+    model: FlatModel,
+    keep,
+    backend: str = "cvxpy",
+    solver: str = "highs",
+    time_limit: float | None = None,
+) -> bool:
+    """Whether the constraint blocks ``keep`` accepts (a predicate on block names) have no
+    solution on their own: the feasibility problem :meth:`FlatModel.restricted`. When they have
+    none, ``model`` has none either (a subset of its rows, the same bounds and integrality), so
+    True proves ``model`` infeasible; False says nothing (feasible, or the time ran out)."""
+    res = solve(model.restricted(keep), backend=backend, solver=solver, time_limit=time_limit)
+    return res.status is Status.INFEASIBLE
+
+
 def _remaining(options: SolveOptions, started: float, floor: float) -> SolveOptions:
     if options.time_limit is None:
         return options

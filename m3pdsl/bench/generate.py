@@ -550,14 +550,32 @@ def _load_progress(path: Path, config: dict) -> dict[int, dict]:
 
 def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers: int) -> str:
     """Per family: samples, infeasible ones, redraws, total and mean time, and the time the full
-    plan's samples of that family would take at this mean; the same from CPU time (what the
-    run costs on idle cores, however loaded the machine was), where the rows have it."""
+    plan's samples of that family would take; the same from CPU time (what the run costs on
+    idle cores, however loaded the machine was), where the rows have it.
+
+    The estimate is stratified by split: each (family, split) of the plan at the mean of the
+    samples measured in it (the family's mean where none was). A `--limit` run measures as many
+    held-out samples as in-distribution ones, and those are slower (more obstacles, agents and
+    instructions, twice the time limit): a plain family mean would count them many times over."""
     measured = {t.split for t in tasks}
     full = Counter(t.family for t in plan if t.split in measured)
+    strata = Counter((t.family, t.split) for t in plan if t.split in measured)
     by: dict[str, list[dict]] = defaultdict(list)
-    fam_of = {t.index: t.family for t in tasks}
+    task_of = {t.index: t for t in tasks}
     for r in rows:
-        by[fam_of[r["index"]]].append(r)
+        by[task_of[r["index"]].family].append(r)
+
+    def estimate(f: str, rs: list[dict], key: str) -> float:
+        per_split: dict[str, list[float]] = defaultdict(list)
+        for r in rs:
+            per_split[task_of[r["index"]].split].append(r["timing"][key])
+        mean = float(np.mean([r["timing"][key] for r in rs]))
+        return sum(
+            n * (float(np.mean(per_split[sp])) if per_split.get(sp) else mean)
+            for (fam, sp), n in strata.items()
+            if fam == f
+        )
+
     head = [
         "family",
         "samples",
@@ -577,7 +595,7 @@ def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers:
         if not rs:
             continue
         ts = [r["timing"]["total_s"] for r in rs]
-        est = float(np.mean(ts)) * full[f]
+        est = estimate(f, rs, "total_s")
         est_total += est
         lines.append(
             [
@@ -593,8 +611,9 @@ def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers:
         )
         if has_cpu:
             cs = [r["timing"]["cpu_s"] for r in rs]
-            est_cpu += float(np.mean(cs)) * full[f]
-            lines[-1] += [f"{sum(cs):.1f}", f"{float(np.mean(cs)) * full[f]:.0f}"]
+            est_c = estimate(f, rs, "cpu_s")
+            est_cpu += est_c
+            lines[-1] += [f"{sum(cs):.1f}", f"{est_c:.0f}"]
     widths = [max(len(x) for x in col) for col in zip(head, *lines, strict=True)]
     out = [
         "  ".join(x.ljust(w) for x, w in zip(line, widths, strict=True)) for line in [head, *lines]

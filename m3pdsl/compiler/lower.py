@@ -57,6 +57,7 @@ class Grasp:
     rho: VarBlock
     object: str
     shape: shapes.ConvexShape
+    blocks: tuple[str, ...] = ()  # the constraint blocks of the grasp alone (not a tip's tie)
 
     @property
     def candidates(self) -> Contacts:
@@ -326,6 +327,7 @@ def lower(mission: ir.Mission) -> Lowered:
                     f"`{a.name}` needs {count} distinct contacts but object `{a.object}` has "
                     f"only {len(cands)} candidates at this resolution: give a finer `resolution`"
                 )
+            before = len(model.constraint_blocks)
             sel = grasp.add_contact_selection(model, a.name, cands, count, a.modality)
             rho = grasp.add_wrench(model, f"{a.name}.wrench", sel, shape, a.friction)
             add_triplets(
@@ -339,7 +341,8 @@ def lower(mission: ir.Mission) -> Lowered:
                 MIN_ROBUSTNESS,
             )
             held = grasp.add_held_contact(model, f"{a.name}.held", sel, lower_b, upper_b)
-            result.grasps[a.name] = Grasp(sel, held, rho, a.object, shape)
+            own = tuple(b.name for b in model.constraint_blocks[before:])
+            result.grasps[a.name] = Grasp(sel, held, rho, a.object, shape, own)
             columns[f"{a.name}.contact"] = held.Y.index
             if isinstance(a, ir.GripperAgent):
                 add_equal(model, f"{a.name}.tip", result.chains[a.name].tip, held.Y.index)

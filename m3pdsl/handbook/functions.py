@@ -46,6 +46,7 @@ from m3pdsl.handbook.geometry import (
 )
 from m3pdsl.handbook.session import (
     PHASES,
+    ROLES,
     Agent,
     HandbookError,
     HandbookWarning,
@@ -395,9 +396,7 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     return agent, pivots, rotations, collision, var_dict
 
 
-_ROLE = {"chain": 0, "regions": 1, "rotation": 2, "selection": 3, "wrench": 4, "held": 5, "tip": 6}
-"""A chain's and a gripper's blocks in the order `m3pdsl.primitives.ik.add_chain` and the
-lowering of a hand write them (see `Session.placed`)."""
+_ROLE = ROLES
 
 
 def _chain_variables(s: Session, name: str, lengths, facets: int, K: int, lo, hi, ubox):

@@ -365,6 +365,10 @@ variables and rows (in the agents' order), a holding chain's rows about its obje
 shared points, the couplings and fixed points, the distance bounds (rows of the program's own),
 the spatial instructions, the objective's terms."""
 
+ROLES = {"chain": 0, "regions": 1, "rotation": 2, "selection": 3, "wrench": 4, "held": 5, "tip": 6}
+"""A chain's and a gripper's blocks in the order `m3pdsl.primitives.ik.add_chain` and the
+lowering of a hand write them (see `Session.placed`)."""
+
 
 _current: Session | None = None
 

@@ -41,11 +41,18 @@ import numpy as np
 from cvxpy.expressions.leaf import Leaf
 
 from m3pdsl.backends import get_backend
-from m3pdsl.backends.result import SolverError, Status, relative_gap
-from m3pdsl.backends.solve import FIRST_STAGE_SHARE, MILP_QP_MESSAGE, OPTIMALITY_TOLERANCE
+from m3pdsl.backends.result import SolverError, SolveResult, Status, relative_gap
+from m3pdsl.backends.solve import (
+    FIRST_STAGE_SHARE,
+    HAND_PROBE_SHARE,
+    MILP_QP_MESSAGE,
+    OPTIMALITY_TOLERANCE,
+    PROBE_TIME_S,
+    rows_infeasible,
+)
 from m3pdsl.backends.solve import solve as backend_solve
 from m3pdsl.handbook.flat import Flat, NotFlat, flat_problem, write_back
-from m3pdsl.handbook.session import HandbookError, api, current
+from m3pdsl.handbook.session import PHASES, ROLES, HandbookError, api, current
 
 VIOLATION_TOL = 1e-4
 """Largest constraint violation of a returned point (big-M rows with M = 10 and HiGHS's
@@ -263,15 +270,54 @@ def _values(v: Any) -> Any:
     return v
 
 
+def _hand_cannot_close(s, flat: Flat, solver: str, time_limit: float | None) -> bool:
+    """The check `m3p solve` makes before the joint MIP (`m3pdsl.pipeline.hands_alone`): where a
+    hand shares the model with other agents, its grasp's rows alone (contact selection, wrench,
+    force closure, held contact) are solved first; when they have no solution the whole model
+    has none."""
+    # a gripper's chain and hand are two session agents of one group
+    agents = {a.data.get("group") or a.name for a in s.agents.values()}
+    hands = [a for a in s.agents.values() if a.kind == "fingers" and a.data.get("group")]
+    if len(agents) < 2 or not hands:
+        return False
+    roles = {ROLES["selection"], ROLES["wrench"], ROLES["held"]}
+    limit = PROBE_TIME_S if time_limit is None else HAND_PROBE_SHARE * time_limit / len(hands)
+    for a in hands:
+        place = {(PHASES["agent"], a.data["group"][1], r) for r in roles}
+        names = {n for n, p in s.row_place.items() if p in place}
+        if names and rows_infeasible(flat.model, names.__contains__, "cvxpy", solver, limit):
+            return True
+    return False
+
+
 def _solve_flat(
     s, flat: Flat, caps, solver, time_limit, verbose, var_dict, t0
 ) -> tuple[str, float | None, dict[str, Any]]:
     """Solve the flat model by :func:`m3pdsl.backends.solve`, as `m3p solve` does."""
     if time_limit is not None:
         time_limit = max(float(time_limit), 0.01)
-    res = backend_solve(
-        flat.model, backend="cvxpy", solver=solver, time_limit=time_limit, verbose=verbose
-    )
+    started = time.perf_counter()
+    if _hand_cannot_close(s, flat, solver, time_limit):
+        res = SolveResult(
+            status=Status.INFEASIBLE,
+            objective=None,
+            bound=None,
+            gap=None,
+            x=None,
+            solve_time_s=time.perf_counter() - started,
+            solver=caps.solver,
+            backend="cvxpy",
+            message="a hand's contact selection and force closure have no solution on their own",
+            strategy="hands alone",
+            wall_time_s=time.perf_counter() - started,
+            model=flat.model,
+        )
+    else:
+        if time_limit is not None:
+            time_limit = max(time_limit - (time.perf_counter() - started), 0.1 * time_limit)
+        res = backend_solve(
+            flat.model, backend="cvxpy", solver=solver, time_limit=time_limit, verbose=verbose
+        )
     has = res.status.has_solution and res.x is not None
     write_back(s, flat, res.x if has else None)
     cost = float(res.objective) if has and res.objective is not None else None

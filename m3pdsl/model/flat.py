@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import enum
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, TypeAlias
@@ -921,6 +921,24 @@ class FlatModel:
         """The feasibility problem: same variables and rows, zero objective."""
         m = self._derived("feasibility")
         m._objective = {}
+        return m
+
+    def restricted(self, keep: Callable[[str], bool], suffix: str = "restricted") -> FlatModel:
+        """The feasibility problem of some of the rows: every variable with its bounds and
+        kind, the constraint blocks whose name ``keep`` accepts (in their order), no objective.
+
+        A relaxation of this model whatever is kept: when it is infeasible, so is this model.
+        Used to prove a mission infeasible from one agent's blocks alone."""
+        m = self._derived(suffix)
+        m._objective = {}
+        m._constraint_blocks = {}
+        m._num_rows = 0
+        for b in self._constraint_blocks.values():
+            if keep(b.name):
+                m._constraint_blocks[b.name] = ConstraintBlock(
+                    b.name, b.A, b.lb, b.ub, b.sense, m._num_rows
+                )
+                m._num_rows += b.num_rows
         return m
 
     # -- files ----------------------------------------------------------------------------------

@@ -203,14 +203,15 @@ def program_model(source: str):
         seen.append(model)
         raise _Captured
 
-    real = handbook_solve.backend_solve
+    real, probe = handbook_solve.backend_solve, handbook_solve._hand_cannot_close
     handbook_solve.backend_solve = capture
+    handbook_solve._hand_cannot_close = lambda *_: False  # the check solves part of the rows
     try:
         run_program(source)
     except _Captured:
         pass
     finally:
-        handbook_solve.backend_solve = real
+        handbook_solve.backend_solve, handbook_solve._hand_cannot_close = real, probe
     return seen[0] if seen else None
 
 

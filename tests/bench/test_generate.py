@@ -241,6 +241,44 @@ def test_infeasible_by_design_and_the_oracle_agrees(family):
     assert got["ok"] and got["status"] == "infeasible", got
 
 
+def test_an_infeasible_grasp_composition_is_kept_on_its_first_draw():
+    """The joint MIP of a drone (or biped), an arm and a hand that cannot close its grasp often
+    cannot prove infeasibility within the reference time limit; the hand's grasp alone does, so
+    the first draw is kept (it took about six draws of 10 s each before)."""
+    task = next(t for t in build_plan() if t.infeasible and t.family == "uav+ik+grasp")
+    rec, timing = make_sample(task, 0)
+    assert rec["expected_status"] == "infeasible" and timing["redraws"] == 0
+    assert "proved by the hand's grasp alone" in rec["reference_message"]
+    assert timing["solve_s"] < 5
+    got = check_sample(rec, time_limit=30)
+    assert got["ok"] and got["status"] == "infeasible", got
+
+
+def test_the_time_estimate_weighs_each_split_by_its_size_in_the_plan():
+    from m3pdsl.bench.generate import family_table
+
+    plan = build_plan()
+    some = select(plan, limit=1, families=["ik"])
+    rows = [
+        {
+            "index": t.index,
+            "record": {"expected_status": "solved"},
+            "timing": {
+                "total_s": 1.0 if t.split in ("grpo", "eval") else 10.0,
+                "cpu_s": 1.0,
+                "redraws": 0,
+            },
+        }
+        for t in some
+    ]
+    n = Counter(t.split for t in plan if t.family == "ik")
+    slow = sum(v for k, v in n.items() if k.startswith("ood_"))
+    table = family_table(rows, some, plan, workers=1)
+    line = next(x for x in table.splitlines() if x.startswith("ik "))
+    assert f" {n['grpo'] + n['eval'] + 10 * slow} " in f" {line} "  # not 1 + 10 per two samples
+    assert f"{sum(n.values()) / 60:.1f} min by CPU time" in table  # 1 CPU-s a sample
+
+
 def test_oracle_passes_on_the_small_set(small):
     results = run_oracle(small, workers=1, progress=False)
     assert len(results) == len(load_samples(small)) == 8

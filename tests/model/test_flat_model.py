@@ -237,3 +237,23 @@ def test_bulk_building_is_fast_enough_for_big_blocks():
     m.add_sum_squares("smooth", [(v, 1.0)], 0.0, 1e-2)
     arr = m.to_arrays()
     assert arr.A.nnz == 3 * (n - 1)
+
+
+def test_restricted_keeps_the_columns_and_the_chosen_rows_only():
+    from m3pdsl.backends import rows_infeasible, solve
+
+    m = FlatModel("r")
+    x = m.add_vars("x", (2,), lb=0.0, ub=10.0)
+    z = m.add_vars("z", (1,), kind="binary")
+    m.add_constraint("sum", [(x, np.array([[1.0, 1.0]]))], "<=", 1.0)
+    m.add_constraint("big", [(x[0], 1.0)], ">=", 3.0)  # with `sum`: infeasible
+    m.add_constraint("z", [(z, 1.0)], ">=", 1.0)
+    m.add_linear_objective("obj", [(x, np.array([1.0, 1.0]))])
+    r = m.restricted(lambda n: n in ("sum", "z"))
+    assert r.num_vars == m.num_vars and [b.name for b in r.constraint_blocks] == ["sum", "z"]
+    assert r.num_rows == 2 and r.constraint_blocks[1].row_offset == 1
+    assert not r.objective_terms and r.integrality().tolist() == m.integrality().tolist()
+    assert solve(r).status.has_solution
+    assert solve(m).status.value == "infeasible"
+    assert rows_infeasible(m, lambda n: n in ("sum", "big"))
+    assert not rows_infeasible(m, lambda n: n != "big")

@@ -53,3 +53,36 @@ def test_an_over_constrained_interface_is_infeasible_naming_the_coupling():
     assert sol.status is Status.INFEASIBLE
     assert "not all together" in sol.message
     assert "`alice.goal = meet`" in sol.message and "distance(meet, bob.left)" in sol.message
+
+
+def test_a_grasp_that_cannot_close_proves_the_joint_mission_infeasible():
+    """The drone, the gripper's chain and the hand share one MIP, but the hand's grasp rows
+    alone have no solution: the check before the joint solve says so, in the hand's terms, and
+    the paper-format program of the same mission gets the same status."""
+    from m3pdsl.handbook.session import current, reset_session
+    from m3pdsl.translate import mission_to_program
+
+    mission = load_mission(MISSIONS / "uav_ik_grasp_no_closure.m3p")
+    sol = solve_mission(mission, time_limit=10)
+    assert sol.status is Status.INFEASIBLE
+    assert "force closure" in sol.message and "proved by the hand's grasp alone" in sol.message
+    assert sol.result is None and sol.times["solve"] < 5
+
+    import m3pdsl.handbook as hb
+
+    reset_session()
+    scope = {"__name__": "__main__", **{k: getattr(hb, k) for k in hb.__all__}}
+    exec(compile(mission_to_program(mission), "program.py", "exec"), scope)
+    (solved,) = current().solves
+    assert solved["status"] == "infeasible" and solved["strategy"] == "hands alone"
+
+
+def test_the_hands_alone_check_leaves_a_grasp_that_closes_to_the_joint_solve():
+    mission = load_mission(MISSIONS / "uav_ik_grasp.m3p")
+    low = __import__("m3pdsl.compiler.lower", fromlist=["lower"]).lower(mission)
+    from m3pdsl.pipeline import hands_alone
+
+    (g,) = low.grasps.values()
+    assert g.blocks and all(b.startswith("grip.") for b in g.blocks)
+    assert not any(b.startswith("grip.tip") for b in g.blocks)
+    assert hands_alone(mission, low, time_limit=10) is None

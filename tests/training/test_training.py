@@ -271,3 +271,28 @@ def test_grpo_grammar_settings_for_vllm(tiny):
     assert g.use_vllm and g.vllm_mode == "colocate"
     assert g.generation_kwargs["structured_outputs"]["grammar"] == dsl
     assert g.vllm_importance_sampling_correction is False
+
+
+def test_number_perturbation_moves_instruction_and_answer_together(small_bench):
+    import random
+    import re
+
+    from training.augment import augmented, perturb_numbers
+
+    dec = re.compile(r"(?<![\w.])-?\d+\.\d+(?![\w.])")
+    for s in load_samples(small_bench):
+        v = perturb_numbers(s, random.Random(0))
+        assert v["instruction"] != s["instruction"] and v["id"].endswith("#aug")
+        moved = {float(x) for x in dec.findall(v["instruction"])}
+        for fmt in ("mission", "reference_program"):
+            for x in dec.findall(v[fmt]):
+                f = float(x)
+                # every non-whole number of the answer is one the instruction now states (the
+                # program's own constants, e.g. a side width, are left as they were)
+                assert f == int(f) or f in moved or x in s[fmt], (s["id"], fmt, x)
+        # integers (counts, steps, names' digits) never move
+        ints = re.compile(r"(?<![\w.])\d+(?![\w.])")
+        assert ints.findall(v["mission"]) == ints.findall(s["mission"])
+    rows = augmented(load_samples(small_bench, "sft"), 3)
+    assert len(rows) == 3 * len(load_samples(small_bench, "sft"))
+    assert len({r["id"] for r in rows}) == len(rows)
