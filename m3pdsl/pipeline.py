@@ -104,9 +104,9 @@ def solve_mission(
         return MissionSolution(Status.INFEASIBLE, lowered.infeasible, lowered, times=times)
     reason = hands_alone(mission, lowered, time_limit, backend, solver)
     t1b = time.perf_counter()
-    times["probe"] = t1b - t1
+    if lowered.grasps and len(mission.agents) > 1:
+        times["grasp check"] = t1b - t1
     if reason is not None:
-        times["solve"] = times.pop("probe")
         return MissionSolution(
             Status.INFEASIBLE, f"{reason} (proved by the hand's grasp alone)", lowered, times=times
         )
@@ -119,7 +119,7 @@ def solve_mission(
         threads=threads,
     )
     t2 = time.perf_counter()
-    times["solve"] = t2 - t1  # the hands-alone check included ("probe" says how much of it)
+    times["solve"] = t2 - t1b
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
     if result.status is Status.INFEASIBLE:
         out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"

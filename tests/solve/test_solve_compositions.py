@@ -66,7 +66,7 @@ def test_a_grasp_that_cannot_close_proves_the_joint_mission_infeasible():
     sol = solve_mission(mission, time_limit=10)
     assert sol.status is Status.INFEASIBLE
     assert "force closure" in sol.message and "proved by the hand's grasp alone" in sol.message
-    assert sol.result is None and sol.times["solve"] < 5
+    assert sol.result is None and sol.times["grasp check"] < 5 and "solve" not in sol.times
 
     import m3pdsl.handbook as hb
 
