@@ -91,4 +91,36 @@ def augmented(samples: Iterable[dict], variants: int, seed: int = 0) -> list[dic
     return out
 
 
-__all__ = ["augmented", "perturb_numbers"]
+_NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?![\w.])")
+COPY_HEADER = "NUMBERS:"
+
+
+def number_copy_row(sample: dict) -> dict:
+    """A copying exercise on a sample's instruction: the prompt is the instruction under
+    `COPY_HEADER` (not the task's `INSTRUCTION:`, so the model knows which it is asked), the
+    answer every number of the instruction in order, as written, one space apart (digits in
+    names such as `box2` are not numbers). Why: what a tiny model trained from scratch fails at
+    is copying the instruction's numbers (it learns the missions' shape and writes plausible
+    numbers of its own); here every answer token is a copy, in the order a mission mostly
+    copies them, which is the induction-style lookup the task needs."""
+    numbers = _NUMBER.findall(sample["instruction"])
+    return {
+        "prompt": [{"role": "user", "content": f"{COPY_HEADER}\n{sample['instruction']}"}],
+        "completion": [{"role": "assistant", "content": " ".join(numbers)}],
+    }
+
+
+def with_copy_rows(rows: list[dict], samples: list[dict], share: float, seed: int = 0) -> list:
+    """`rows` (dataset rows of `samples`, one each) with a `share` of them, drawn with `seed`,
+    replaced by the `number_copy_row` of their sample; prompt and completion only."""
+    rng = random.Random(seed)
+    out = []
+    for r, s in zip(rows, samples, strict=True):
+        if rng.random() < share:
+            out.append(number_copy_row(s))
+        else:
+            out.append({"prompt": r["prompt"], "completion": r["completion"]})
+    return out
+
+
+__all__ = ["augmented", "number_copy_row", "perturb_numbers", "with_copy_rows"]

@@ -75,7 +75,12 @@ AUGMENTED_WARMUP = (
 
 
 def _label(name: str, a) -> str:
-    return AUGMENTED_WARMUP if name == "warmup" and a.augment else STAGE_LABELS[name]
+    if name != "warmup" or not (a.augment or a.copy_share):
+        return STAGE_LABELS[name]
+    label = AUGMENTED_WARMUP if a.augment else STAGE_LABELS[name]
+    if a.copy_share:
+        label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
+    return label
 
 
 class _Stop(Exception):
@@ -136,6 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="warm-up on number-perturbed variants (training.augment): one fresh variant of "
         "every sample per epoch, so that the model copies numbers instead of memorizing them",
+    )
+    p.add_argument(
+        "--copy-share",
+        type=float,
+        default=0.0,
+        help="share of the warm-up rows replaced by number-copying exercises "
+        "(training.augment.number_copy_row)",
     )
     p.add_argument("--warmup-batch", type=int, default=4)
     p.add_argument("--sft-epochs", type=float, default=1.0)
@@ -223,9 +235,16 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             variants = max(1, round(epochs))
             rows = augmented(train, variants, seed=0)
             epochs = epochs / variants
+        data = to_dataset(rows, fmt, "short")
+        if a.copy_share > 0:
+            from datasets import Dataset
+
+            from training.augment import with_copy_rows
+
+            data = Dataset.from_list(with_copy_rows(list(data), rows, a.copy_share, seed=0))
         return train_sft(
             base,
-            to_dataset(rows, fmt, "short"),
+            data,
             path,
             lora=False,
             num_train_epochs=epochs,

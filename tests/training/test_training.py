@@ -296,3 +296,25 @@ def test_number_perturbation_moves_instruction_and_answer_together(small_bench):
     rows = augmented(load_samples(small_bench, "sft"), 3)
     assert len(rows) == 3 * len(load_samples(small_bench, "sft"))
     assert len({r["id"] for r in rows}) == len(rows)
+
+
+def test_number_copy_rows_ask_for_the_instructions_numbers_in_order(small_bench):
+    from training.augment import COPY_HEADER, number_copy_row, with_copy_rows
+
+    samples = load_samples(small_bench, "sft")
+    for s in samples:
+        r = number_copy_row(s)
+        (user,) = r["prompt"]
+        assert user["content"] == f"{COPY_HEADER}\n{s['instruction']}"
+        numbers = r["completion"][0]["content"].split(" ")
+        assert numbers and all(float(x) == float(x) for x in numbers)
+        # in the instruction's order, and no digit of a name (`box2`) among them
+        at = 0
+        for x in numbers:
+            at = s["instruction"].index(x, at) + len(x)
+    toy = {"instruction": "`box2` spans (1.5, -2) to (3.25, 4.0); `uav1` has 12 steps."}
+    assert number_copy_row(toy)["completion"][0]["content"] == "1.5 -2 3.25 4.0 12"
+    rows = [{"prompt": [], "completion": []} for _ in samples]
+    mixed = with_copy_rows(rows, samples, share=0.5, seed=0)
+    copies = [m for m in mixed if m["prompt"]]
+    assert 0 < len(copies) < len(samples) and mixed == with_copy_rows(rows, samples, 0.5, 0)
