@@ -4,6 +4,7 @@ handbook) that they run in the sandbox and solve, UAV plans verified against the
 from __future__ import annotations
 
 import ast
+import re
 import shutil
 import subprocess
 import sys
@@ -163,8 +164,11 @@ def _run_and_check(path: Path) -> None:
     mission = _mission(path)
     result = run_program(mission_to_program(mission), mission, time_limit=240)
     assert result["status"] == "ok", (result["error"], result["stderr"][-2000:])
-    assert result["solve_status"] in ("optimal", "feasible"), result["solve_status"]
     assert result["call_log"][-1] == "solve_problem"
+    if re.search(r"^# expect: infeasible$", path.read_text(), re.MULTILINE):
+        assert result["solve_status"] == "infeasible", result["solve_status"]
+        return
+    assert result["solve_status"] in ("optimal", "feasible"), result["solve_status"]
     ver = result["verification"]
     assert not ver["unmapped"], ver["unmapped"]
     assert set(ver["mapped"]) >= {a.name for a in mission.agents}
