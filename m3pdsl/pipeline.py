@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from m3pdsl.backends import SolveResult, Status, rows_infeasible, solve
-from m3pdsl.backends.solve import HAND_PROBE_SHARE, PROBE_TIME_S
+from m3pdsl.backends import SolveResult, Status, solve
+from m3pdsl.backends.solve import PROBE_TIME_S, first_hand_infeasible, time_left
 from m3pdsl.compiler.lower import Lowered, LoweringError, lower
 from m3pdsl.ir import models as ir
 from m3pdsl.verify import Verdict
@@ -104,7 +104,7 @@ def solve_mission(
         return MissionSolution(Status.INFEASIBLE, lowered.infeasible, lowered, times=times)
     reason = hands_alone(mission, lowered, time_limit, backend, solver)
     t1b = time.perf_counter()
-    if lowered.grasps and len(mission.agents) > 1:
+    if _hand_shares_model(mission, lowered):
         times["grasp check"] = t1b - t1
     if reason is not None:
         return MissionSolution(
@@ -114,7 +114,7 @@ def solve_mission(
         lowered.model,
         backend=backend,
         solver=solver,
-        time_limit=None if time_limit is None else max(time_limit - (t1b - t1), 0.1 * time_limit),
+        time_limit=time_left(time_limit, t1, 0.1),
         gap=gap,
         threads=threads,
     )
@@ -422,18 +422,19 @@ def hands_alone(
     close alone proves the whole mission infeasible, which the joint MIP often cannot prove
     within its time limit (the drone's and the arm's binaries hide it). Returns the reason, or
     None (the grasp closes alone, or the check ran out of its share of the time)."""
-    if len(mission.agents) < 2 or not lowered.grasps:
+    if not _hand_shares_model(mission, lowered):
         return None
-    share = HAND_PROBE_SHARE / len(lowered.grasps)
-    limit = PROBE_TIME_S if time_limit is None else share * time_limit
-    agents = {a.name: a for a in mission.agents}
-    for name, g in lowered.grasps.items():
-        if rows_infeasible(lowered.model, set(g.blocks).__contains__, backend, solver, limit):
-            return _no_closure(_hand_of(agents[name]))
-    return None
+    names = list(lowered.grasps)
+    blocks = [lowered.grasps[n].blocks for n in names]
+    i = first_hand_infeasible(lowered.model, blocks, backend, solver, time_limit)
+    return None if i is None else _no_closure(_hand_of(mission.agent(names[i])))
 
 
-def _infeasible_alone(mission: ir.Mission, agent, time_limit: float = PROBE_TIME_S) -> bool:
+def _hand_shares_model(mission: ir.Mission, lowered: Lowered) -> bool:
+    return len(mission.agents) > 1 and bool(lowered.grasps)
+
+
+def _infeasible_alone(mission: ir.Mission, agent) -> bool:
     fields = {}
     for q in ("start", "goal", "base", "target", "left", "right"):
         v = getattr(agent, q, None)
@@ -453,5 +454,5 @@ def _infeasible_alone(mission: ir.Mission, agent, time_limit: float = PROBE_TIME
         return False
     if low.infeasible is not None:
         return True
-    res = solve(low.model, time_limit=time_limit)
+    res = solve(low.model, time_limit=PROBE_TIME_S)
     return res.status is Status.INFEASIBLE

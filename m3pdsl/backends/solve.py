@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Collection, Sequence
 
 import numpy as np
 
@@ -361,11 +362,40 @@ def rows_infeasible(
     return res.status is Status.INFEASIBLE
 
 
+def first_hand_infeasible(
+    model: FlatModel,
+    hands: Sequence[Collection[str]],
+    backend: str = "cvxpy",
+    solver: str = "highs",
+    time_limit: float | None = None,
+) -> int | None:
+    """The hands-alone check of a model where hands share the MIP with other agents: each
+    hand's grasp blocks (`hands`, one collection of block names each) go to `rows_infeasible`,
+    together within `HAND_PROBE_SHARE` of `time_limit` (`PROBE_TIME_S` each without one).
+    Returns the index of the first hand whose grasp has no solution (which proves `model`
+    infeasible), or None."""
+    if not hands:
+        return None
+    share = HAND_PROBE_SHARE / len(hands)
+    limit = PROBE_TIME_S if time_limit is None else share * time_limit
+    for i, names in enumerate(hands):
+        if names and rows_infeasible(model, set(names).__contains__, backend, solver, limit):
+            return i
+    return None
+
+
+def time_left(time_limit: float | None, started: float, floor: float) -> float | None:
+    """What is left of `time_limit` since `started` (`time.perf_counter()`), never less than
+    `floor` times the limit; None without a limit."""
+    if time_limit is None:
+        return None
+    return max(time_limit - (time.perf_counter() - started), floor * time_limit)
+
+
 def _remaining(options: SolveOptions, started: float, floor: float) -> SolveOptions:
     if options.time_limit is None:
         return options
-    left = options.time_limit - (time.perf_counter() - started)
-    return dataclasses.replace(options, time_limit=max(left, floor * options.time_limit))
+    return dataclasses.replace(options, time_limit=time_left(options.time_limit, started, floor))
 
 
 def _solve_milp_qp(

@@ -44,11 +44,10 @@ from m3pdsl.backends import get_backend
 from m3pdsl.backends.result import SolverError, SolveResult, Status, relative_gap
 from m3pdsl.backends.solve import (
     FIRST_STAGE_SHARE,
-    HAND_PROBE_SHARE,
     MILP_QP_MESSAGE,
     OPTIMALITY_TOLERANCE,
-    PROBE_TIME_S,
-    rows_infeasible,
+    first_hand_infeasible,
+    time_left,
 )
 from m3pdsl.backends.solve import solve as backend_solve
 from m3pdsl.handbook.flat import Flat, NotFlat, flat_problem, write_back
@@ -281,13 +280,11 @@ def _hand_cannot_close(s, flat: Flat, solver: str, time_limit: float | None) -> 
     if len(agents) < 2 or not hands:
         return False
     roles = {ROLES["selection"], ROLES["wrench"], ROLES["held"]}
-    limit = PROBE_TIME_S if time_limit is None else HAND_PROBE_SHARE * time_limit / len(hands)
+    blocks = []
     for a in hands:
         place = {(PHASES["agent"], a.data["group"][1], r) for r in roles}
-        names = {n for n, p in s.row_place.items() if p in place}
-        if names and rows_infeasible(flat.model, names.__contains__, "cvxpy", solver, limit):
-            return True
-    return False
+        blocks.append({n for n, p in s.row_place.items() if p in place})
+    return first_hand_infeasible(flat.model, blocks, "cvxpy", solver, time_limit) is not None
 
 
 def _solve_flat(
@@ -313,10 +310,12 @@ def _solve_flat(
             model=flat.model,
         )
     else:
-        if time_limit is not None:
-            time_limit = max(time_limit - (time.perf_counter() - started), 0.1 * time_limit)
         res = backend_solve(
-            flat.model, backend="cvxpy", solver=solver, time_limit=time_limit, verbose=verbose
+            flat.model,
+            backend="cvxpy",
+            solver=solver,
+            time_limit=time_left(time_limit, started, 0.1),
+            verbose=verbose,
         )
     has = res.status.has_solution and res.x is not None
     write_back(s, flat, res.x if has else None)
