@@ -97,6 +97,37 @@ def load_tokenizer(path: str | os.PathLike):
     return tok
 
 
+def writes_placeholders(path: str | os.PathLike) -> bool:
+    """Whether the model in `path` writes number placeholders (its tokenizer has them, see
+    `m3pdsl.lm.numbers`): its datasets must then be built with `placeholders=True`."""
+    from m3pdsl.lm.numbers import uses_placeholders
+
+    return uses_placeholders(load_tokenizer(path))
+
+
+def check_placeholders(tokenizer, dataset) -> None:
+    """A dataset whose prompts have number placeholders needs a model that writes them, and
+    the other way round; ValueError naming the fix otherwise. Rows without a `number_table`
+    column (hand-made exercises) are not checked."""
+    from m3pdsl.lm.numbers import uses_placeholders
+
+    if "number_table" not in dataset.column_names:
+        return
+    data = any(t != "[]" for t in dataset["number_table"])
+    model = uses_placeholders(tokenizer)
+    if data and not model:
+        raise ValueError(
+            "the dataset writes numbers as placeholders but the model's tokenizer has none: "
+            "build the dataset with placeholders=False, or the model with "
+            "build_tiny(placeholders=True)"
+        )
+    if model and not data:
+        raise ValueError(
+            "the model writes number placeholders (<N0>, ...) but the dataset has none: build "
+            "it with training.data.to_dataset(..., placeholders=True)"
+        )
+
+
 def load_model(path: str | os.PathLike, *, trainable_adapter: bool = True):
     """A causal LM from a full-weights folder, or base + adapter from an adapter folder (the
     adapter stays trainable, so GRPO continues the SFT adapter as the paper does)."""

@@ -4,6 +4,9 @@ Each row has
 - ``prompt``: the chat turns (system, user) of `m3pdsl.lm.prompt.messages`;
 - ``completion``: the assistant turn with the reference answer (`m3pdsl.lm.prompt.target`:
   `<think>...</think><code>mission</code>`, or the Python program for ``fmt="python"``);
+- ``number_table``: the JSON list of the numbers behind the prompt's placeholders (`[]`
+  unless the dataset was built with ``placeholders=True``, see `m3pdsl.lm.numbers`); the
+  rewards put them back in a completion before scoring it;
 - the sample fields a reward or a report needs (``sample_id``, ``family``, ``modal``,
   ``expected_status``, ``required_primitives``) and ``sample_json``, the whole sample as JSON,
   so that a reward function scores a completion from its row alone (TRL hands every dataset
@@ -24,6 +27,7 @@ from collections.abc import Iterable, Sequence
 from typing import Literal
 
 from m3pdsl.bench.oracle import load_samples
+from m3pdsl.lm.numbers import delexicalize_messages, encode_answer
 from m3pdsl.lm.prompt import FORMATS, messages, target
 
 PromptStyle = Literal["paper", "short"]
@@ -90,12 +94,22 @@ def load_split(
     return samples
 
 
-def row(sample: dict, fmt: str, style: PromptStyle = "paper", with_target: bool = True) -> dict:
+def row(
+    sample: dict,
+    fmt: str,
+    style: PromptStyle = "paper",
+    with_target: bool = True,
+    placeholders: bool = False,
+) -> dict:
     """One dataset row (see the module docstring)."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
+    prompt, table = prompt_messages(sample, fmt, style), []
+    if placeholders:
+        prompt, table = delexicalize_messages(prompt)
     out = {
-        "prompt": prompt_messages(sample, fmt, style),
+        "prompt": prompt,
+        "number_table": json.dumps(table),
         "sample_id": sample["id"],
         "family": sample["family"],
         "modal": sample.get("modal") or "",
@@ -104,7 +118,10 @@ def row(sample: dict, fmt: str, style: PromptStyle = "paper", with_target: bool 
         "sample_json": json.dumps(sample, separators=(",", ":")),
     }
     if with_target:
-        out["completion"] = [{"role": "assistant", "content": target(sample, fmt)}]
+        answer = target(sample, fmt)
+        if placeholders:
+            answer = encode_answer(answer, table)
+        out["completion"] = [{"role": "assistant", "content": answer}]
     return out
 
 
@@ -113,9 +130,12 @@ def to_dataset(
     fmt: str = "dsl",
     style: PromptStyle = "paper",
     with_target: bool = True,
+    placeholders: bool = False,
 ):
     """A `datasets.Dataset` of `row`s (SFT reads prompt+completion, GRPO reads the prompt and
-    hands the other columns to the rewards)."""
+    hands the other columns to the rewards). `placeholders` writes the prompt's numbers as
+    placeholders and the target's as the same placeholders (`m3pdsl.lm.numbers`), for a
+    model whose tokenizer has them."""
     from datasets import Dataset
 
     if not samples:
@@ -123,7 +143,7 @@ def to_dataset(
     need = fmt == "python" and with_target
     if need and any(not s.get("reference_program") for s in samples):
         raise ValueError("a sample has no reference_program: regenerate the bench")
-    return Dataset.from_list([row(s, fmt, style, with_target) for s in samples])
+    return Dataset.from_list([row(s, fmt, style, with_target, placeholders) for s in samples])
 
 
 def sample_of(row_or_json: dict | str) -> dict:

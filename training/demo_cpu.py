@@ -75,11 +75,13 @@ AUGMENTED_WARMUP = (
 
 
 def _label(name: str, a) -> str:
-    if name != "warmup" or not (a.augment or a.copy_share):
-        return STAGE_LABELS[name]
-    label = AUGMENTED_WARMUP if a.augment else STAGE_LABELS[name]
-    if a.copy_share:
+    label = STAGE_LABELS[name]
+    if name == "warmup" and a.augment:
+        label = AUGMENTED_WARMUP
+    if name == "warmup" and a.copy_share:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
+    if a.placeholders and name in ("warmup", "sft", "grpo"):
+        label += "; the instruction's numbers as placeholder tokens"
     return label
 
 
@@ -148,6 +150,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="share of the warm-up rows replaced by number-copying exercises "
         "(training.augment.number_copy_row)",
+    )
+    p.add_argument(
+        "--placeholders",
+        action="store_true",
+        help="the model writes the instruction's numbers as placeholder tokens "
+        "(m3pdsl.lm.numbers): copying a number is copying one token; the generators and the "
+        "rewards put the numbers back before scoring",
     )
     p.add_argument("--warmup-batch", type=int, default=4)
     p.add_argument("--sft-epochs", type=float, default=1.0)
@@ -235,7 +244,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             variants = max(1, round(epochs))
             rows = augmented(train, variants, seed=0)
             epochs = epochs / variants
-        data = to_dataset(rows, fmt, "short")
+        data = to_dataset(rows, fmt, "short", placeholders=a.placeholders)
         if a.copy_share > 0:
             from datasets import Dataset
 
@@ -260,7 +269,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
     def sft_stage(path: Path) -> dict:
         return train_sft(
             ckpt("warmup"),
-            to_dataset(sft, fmt, "short"),
+            to_dataset(sft, fmt, "short", placeholders=a.placeholders),
             path,
             lora=True,
             num_train_epochs=a.sft_epochs,
@@ -275,7 +284,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
         prompts = select(train, families=a.grpo_families) if a.grpo_families else train
         return train_grpo(
             ckpt("sft"),
-            to_dataset(prompts, fmt, "short", with_target=False),
+            to_dataset(prompts, fmt, "short", with_target=False, placeholders=a.placeholders),
             path,
             fmt,
             reward_workers=a.workers,
@@ -382,7 +391,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from m3pdsl.lm.tiny import build_tiny
     from training.data import load_split, select
 
-    a = build_parser().parse_args(argv)
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    if a.placeholders and a.copy_share:
+        parser.error(
+            "--copy-share exercises copy literal numbers: leave it out with --placeholders"
+        )
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -408,11 +422,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (base / "config.json").exists() or ("tokenizer" in a.stages and a.force):
         clock = CpuClock.start()
         _log(STAGE_LABELS["tokenizer"])
-        build_tiny(base, train, size=a.size, vocab_size=a.vocab_size, formats=a.formats)
+        build_tiny(
+            base,
+            train,
+            size=a.size,
+            vocab_size=a.vocab_size,
+            formats=a.formats,
+            placeholders=a.placeholders,
+        )
         tok_cpu = clock.cpu_s()
         (base / "demo_base.json").write_text(json.dumps({"cpu_s": tok_cpu}))
     elif (base / "demo_base.json").exists():
         tok_cpu = json.loads((base / "demo_base.json").read_text())["cpu_s"]
+    from training.common import writes_placeholders
+
+    if writes_placeholders(base) != a.placeholders:
+        parser.error(
+            f"the initial model in {base} was built "
+            f"{'with' if not a.placeholders else 'without'} number placeholders: use another "
+            "--out, or --stages tokenizer ... --force to rebuild it"
+        )
     results = {fmt: run_format(fmt, a, train, sft, evals, base) for fmt in a.formats}
     table, summary = summarize(results, tok_cpu)
     doc = {

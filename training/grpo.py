@@ -41,12 +41,14 @@ from training.common import (
     CpuClock,
     absolute_name,
     add_stage_arguments,
+    check_placeholders,
     given,
     load_model,
     load_tokenizer,
     lora_config,
     precision_kwargs,
     write_info,
+    writes_placeholders,
 )
 from training.rewards import PAPER_REWARD_WEIGHTS, RewardScorer
 
@@ -153,6 +155,12 @@ def train_grpo(
         raise ValueError("the GRPO dataset needs a sample_json column (training.data.to_dataset)")
     clock = CpuClock.start()
     tok = load_tokenizer(model_dir)
+    check_placeholders(tok, train_dataset)
+    if grammar and writes_placeholders(model_dir):
+        raise ValueError(
+            "the model writes number placeholders (<N0>, ...), which the answer grammar does "
+            "not allow: train it without grammar"
+        )
     model = load_model(model_dir, trainable_adapter=True)
     absolute_name(model)
     is_peft = hasattr(model, "peft_config")
@@ -171,7 +179,11 @@ def train_grpo(
         fmt, workers=reward_workers, time_limit=reward_time_limit, timeout=reward_timeout
     )
     ds = train_dataset.remove_columns(
-        [c for c in train_dataset.column_names if c not in ("prompt", "sample_json", "sample_id")]
+        [
+            c
+            for c in train_dataset.column_names
+            if c not in ("prompt", "sample_json", "sample_id", "number_table")
+        ]
     )
     try:
         trainer = GRPOTrainer(
@@ -280,7 +292,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     info = train_grpo(
         a.model,
-        to_dataset(samples, a.fmt, style, with_target=False),
+        to_dataset(
+            samples, a.fmt, style, with_target=False, placeholders=writes_placeholders(a.model)
+        ),
         a.out,
         a.fmt,
         lora=not a.full,

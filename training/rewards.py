@@ -23,6 +23,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from m3pdsl.lm.numbers import relexicalize
 from m3pdsl.lm.pool import KillablePool, score_many
 
 # The four rewards in the paper's order, with the score field each reads and its paper weight.
@@ -137,10 +138,23 @@ class RewardScorer:
                 self._cache.popitem(last=False)
         return [self._cache[k] for k in keys]
 
-    def score_batch(self, completions: Sequence[Any], sample_json: Sequence[str]) -> list[dict]:
-        """`score` on TRL's arguments: the completions and the `sample_json` column."""
+    def score_batch(
+        self,
+        completions: Sequence[Any],
+        sample_json: Sequence[str],
+        number_table: Sequence[str] | None = None,
+    ) -> list[dict]:
+        """`score` on TRL's arguments: the completions, the `sample_json` column and, for a
+        model that writes number placeholders, the `number_table` column (each completion's
+        placeholders are replaced by the numbers before it is scored)."""
         samples = [self._sample(j) for j in sample_json]
-        return self.score(samples, [completion_text(c) for c in completions])
+        texts = [completion_text(c) for c in completions]
+        if number_table is not None:
+            texts = [
+                relexicalize(t, json.loads(tab) if isinstance(tab, str) else list(tab))
+                for t, tab in zip(texts, number_table, strict=True)
+            ]
+        return self.score(samples, texts)
 
     # -- the reward functions -------------------------------------------------------------
 
@@ -153,13 +167,16 @@ class RewardScorer:
                 f"unknown reward {name!r}: use one of {', '.join(n for n, *_ in REWARDS)}"
             )
 
-        def reward(prompts=None, completions=None, sample_json=None, **kwargs) -> list[float]:
+        def reward(
+            prompts=None, completions=None, sample_json=None, number_table=None, **kwargs
+        ) -> list[float]:
             if completions is None or sample_json is None:
                 raise ValueError(
                     "the rewards need the `completions` and the dataset's `sample_json` column "
                     "(build the dataset with training.data.to_dataset)"
                 )
-            return [float(sc[field]) for sc in self.score_batch(completions, sample_json)]
+            scores = self.score_batch(completions, sample_json, number_table)
+            return [float(sc[field]) for sc in scores]
 
         reward.__name__ = f"reward_{name}"
         reward.__qualname__ = reward.__name__

@@ -30,12 +30,14 @@ from training.common import (
     CpuClock,
     absolute_name,
     add_stage_arguments,
+    check_placeholders,
     given,
     load_model,
     load_tokenizer,
     lora_config,
     precision_kwargs,
     write_info,
+    writes_placeholders,
 )
 
 PAPER_SFT: dict[str, Any] = {
@@ -89,6 +91,7 @@ def train_sft(
 
     clock = CpuClock.start()
     tok = load_tokenizer(model_dir)
+    check_placeholders(tok, train_dataset)
     model = load_model(model_dir)
     absolute_name(model)
     is_peft = hasattr(model, "peft_config")
@@ -189,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     info = train_sft(
         a.model,
-        to_dataset(samples, a.fmt, style),
+        to_dataset(samples, a.fmt, style, placeholders=writes_placeholders(a.model)),
         a.out,
         lora=not a.full,
         lora_r=a.lora_r,

@@ -35,6 +35,7 @@ from typing import Any
 
 from m3pdsl.evaluate.grammar import TAGS, answer_conforms, answer_grammar
 from m3pdsl.lm.completion import parse_completion
+from m3pdsl.lm.numbers import delexicalize_messages, relexicalize, uses_placeholders
 
 Messages = list[dict[str, str]]
 
@@ -215,6 +216,7 @@ class LocalModel:
         if not getattr(tok, "chat_template", None):
             raise GeneratorError(f"model {path}: its tokenizer has no chat template")
         self._lltok = None
+        self.placeholders = uses_placeholders(tok)
 
     def _load(self, p: Path):
         import torch
@@ -247,14 +249,20 @@ class LocalModel:
 
     # prompts -----------------------------------------------------------------------------
 
-    def prompt_ids(self, messages: Messages) -> list[int]:
+    def prompt_ids(self, messages: Messages) -> tuple[list[int], list[str]]:
+        """The prompt's token ids and its number table: for a model that writes number
+        placeholders (`m3pdsl.lm.numbers`) the user turns' numbers become placeholders, and
+        `decode` with the table puts them back in the answer; otherwise the table is empty."""
+        table: list[str] = []
+        if self.placeholders:
+            messages, table = delexicalize_messages(messages)
         text = self.tokenizer.apply_chat_template(
             messages, add_generation_prompt=True, tokenize=False
         )
-        return list(self.tokenizer(text, add_special_tokens=False)["input_ids"])
+        return list(self.tokenizer(text, add_special_tokens=False)["input_ids"]), table
 
-    def decode(self, ids: list[int]) -> str:
-        return self.tokenizer.decode(ids, skip_special_tokens=True)
+    def decode(self, ids: list[int], table: list[str] | None = None) -> str:
+        return relexicalize(self.tokenizer.decode(ids, skip_special_tokens=True), table or [])
 
     # unconstrained, batched --------------------------------------------------------------
 
@@ -423,6 +431,11 @@ class TransformersGenerator(Generator):
         self.lm = path if isinstance(path, LocalModel) else LocalModel(path, device)
         self.grammar = grammar
         self._grammar_text: str | None = None
+        if grammar and self.lm.placeholders:
+            raise GeneratorError(
+                f"model {self.lm.path} writes number placeholders (<N0>, ...), which the "
+                "answer grammar does not allow: evaluate it without --grammar"
+            )
         if grammar:
             try:
                 import llguidance  # noqa: F401
@@ -449,7 +462,8 @@ class TransformersGenerator(Generator):
         return self.lm.matcher(self._grammar_text)
 
     def _complete(self, prompts, samples, seed):
-        ids = [self.lm.prompt_ids(m) for m in prompts]
+        encoded = [self.lm.prompt_ids(m) for m in prompts]
+        ids = [p for p, _ in encoded]
         t0 = time.perf_counter()
         if self.grammar:
             outs = [
@@ -473,13 +487,13 @@ class TransformersGenerator(Generator):
         each = (time.perf_counter() - t0) / max(1, len(ids))
         return [
             Answer(
-                self.lm.decode(o),
+                self.lm.decode(o, table),
                 finish,
                 time_s=each,
                 prompt_tokens=len(p),
                 completion_tokens=len(o),
             )
-            for p, (o, finish) in zip(ids, outs, strict=True)
+            for (p, table), (o, finish) in zip(encoded, outs, strict=True)
         ]
 
     def describe(self):

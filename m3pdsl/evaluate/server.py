@@ -133,7 +133,11 @@ class ChatApp:
             raise RequestError(400, "need max_tokens >= 1, temperature >= 0, 0 < top_p <= 1")
         grammar = self._grammar(body)
         with self.lock:
-            prompt = self.lm.prompt_ids(messages)
+            prompt, table = self.lm.prompt_ids(messages)
+            if grammar is not None and self.lm.placeholders:
+                raise RequestError(
+                    400, "this model writes number placeholders, which the grammar does not allow"
+                )
             if grammar is not None:
                 try:
                     matcher = self.lm.matcher(grammar)
@@ -146,7 +150,7 @@ class ChatApp:
                 ids, finish = self.lm.generate_batch(
                     [prompt], max_tokens, temperature, top_p, seed
                 )[0]
-            text = self.lm.decode(ids)
+            text = self.lm.decode(ids, table)
         return {
             "id": f"chatcmpl-{uuid.uuid4().hex[:24]}",
             "object": "chat.completion",

@@ -38,21 +38,33 @@ SIZES = {
 }
 
 
-def corpus_texts(samples: Iterable[dict], formats: Iterable[str] = ("dsl", "python")) -> list[str]:
+def corpus_texts(
+    samples: Iterable[dict],
+    formats: Iterable[str] = ("dsl", "python"),
+    placeholders: bool = False,
+) -> list[str]:
     """The texts a tokenizer learns from: instructions, environments, missions, programs and
-    the system prompts (what the model will read and write)."""
+    the system prompts (what the model will read and write; with `placeholders`, the
+    instruction's numbers as `m3pdsl.lm.numbers` writes them)."""
+    from m3pdsl.lm.numbers import delexicalize, encode_answer
     from m3pdsl.lm.prompt import SYSTEM_PROMPTS, target, user_message
 
     fmts = tuple(formats)
     out = [SYSTEM_PROMPTS[f] for f in fmts]
     for s in samples:
-        out.append(user_message(s, environment=True))
-        out.extend(target(s, f) for f in fmts)
+        if placeholders:
+            text, table = delexicalize(user_message(s, environment=False))
+            out.append(text)
+            out.extend(encode_answer(target(s, f), table) for f in fmts)
+        else:
+            out.append(user_message(s, environment=True))
+            out.extend(target(s, f) for f in fmts)
     return out
 
 
-def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048):
-    """A `PreTrainedTokenizerFast` (save it with `save_pretrained`) trained on `texts`."""
+def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, placeholders: bool = False):
+    """A `PreTrainedTokenizerFast` (save it with `save_pretrained`) trained on `texts`; with
+    `placeholders`, the number placeholders of `m3pdsl.lm.numbers` are single tokens too."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
@@ -80,6 +92,10 @@ def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048):
         chat_template=CHAT_TEMPLATE,
     )
     fast.add_tokens(list(TAG_TOKENS))
+    if placeholders:
+        from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS
+
+        fast.add_tokens(list(PLACEHOLDER_TOKENS))
     fast.padding_side = "left"
     return fast
 
@@ -120,9 +136,14 @@ def build_tiny(
     vocab_size: int = 2048,
     formats: Iterable[str] = ("dsl", "python"),
     seed: int = 0,
+    placeholders: bool = False,
 ) -> str:
-    """Train a tokenizer on `samples`, build a model, save both in HF format; the folder."""
-    tok = train_tokenizer(corpus_texts(samples, formats), vocab_size)
+    """Train a tokenizer on `samples`, build a model, save both in HF format; the folder.
+    With `placeholders` the model is one that writes number placeholders
+    (`m3pdsl.lm.numbers`): its tokenizer has them, and every generator then uses them."""
+    tok = train_tokenizer(
+        corpus_texts(samples, formats, placeholders), vocab_size, placeholders=placeholders
+    )
     model = tiny_model(tok, size, seed=seed)
     os.makedirs(out_dir, exist_ok=True)
     tok.save_pretrained(out_dir)

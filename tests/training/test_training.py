@@ -18,7 +18,7 @@ pytest.importorskip("peft")
 
 from m3pdsl.bench.oracle import load_samples
 from m3pdsl.lm import parse_completion, target
-from training.data import load_split, row, sample_of, to_dataset
+from training.data import load_split, prompt_messages, row, sample_of, to_dataset
 from training.rewards import (
     PAPER_REWARD_WEIGHTS,
     REWARDS,
@@ -318,3 +318,69 @@ def test_number_copy_rows_ask_for_the_instructions_numbers_in_order(small_bench)
     mixed = with_copy_rows(rows, samples, share=0.5, seed=0)
     copies = [m for m in mixed if m["prompt"]]
     assert 0 < len(copies) < len(samples) and mixed == with_copy_rows(rows, samples, 0.5, 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Number placeholders
+
+
+@pytest.fixture(scope="module")
+def tiny_placeholders(small_bench, tmp_path_factory) -> Path:
+    from m3pdsl.lm.tiny import build_tiny
+
+    out = tmp_path_factory.mktemp("tiny_ph")
+    build_tiny(
+        out, load_samples(small_bench, "grpo"), size="test", vocab_size=1024, placeholders=True
+    )
+    return out
+
+
+def test_a_placeholder_model_reads_and_writes_numbers_as_single_tokens(
+    tiny_placeholders, tiny, small_bench
+):
+    from m3pdsl.evaluate.generators import GeneratorError, LocalModel, TransformersGenerator
+    from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS, encode_answer
+
+    lm = LocalModel(tiny_placeholders)
+    assert lm.placeholders and not LocalModel(tiny).placeholders
+    s = load_split(small_bench, "eval", families=["footstep"])[0]
+    r = row(s, "dsl", "short", placeholders=True)
+    ids, table = lm.prompt_ids(prompt_messages(s, "dsl", "short"))
+    assert table == json.loads(r["number_table"]) and table
+    text = lm.tokenizer.apply_chat_template(r["prompt"], add_generation_prompt=True, tokenize=False)
+    assert ids == lm.tokenizer(text, add_special_tokens=False)["input_ids"]
+    # the prompt holds each placeholder as one token, and no digit of a coordinate
+    vocab = lm.tokenizer.get_vocab()
+    assert vocab[PLACEHOLDER_TOKENS[0]] in ids
+    # a model's answer in placeholders decodes to the reference mission
+    answer = encode_answer(target(s, "dsl"), table)
+    assert answer == r["completion"][0]["content"] and "<N0>" in answer
+    answer_ids = lm.tokenizer(answer, add_special_tokens=False)["input_ids"]
+    assert lm.decode(answer_ids, table) == target(s, "dsl")
+    with pytest.raises(GeneratorError, match="placeholders"):
+        TransformersGenerator(lm, grammar=True)
+
+
+def test_rewards_score_placeholder_answers_with_their_numbers(small_bench):
+    samples = load_split(small_bench, "eval", families=["footstep", "finger-selection"])
+    ds = to_dataset(samples, "dsl", "short", placeholders=True)
+    with RewardScorer("dsl", workers=2, time_limit=20) as scorer:
+        correct = scorer.reward_func("correct")
+        kw = {"completions": ds["completion"], "sample_json": ds["sample_json"]}
+        assert correct(number_table=ds["number_table"], **kw) == [1.0] * len(samples)
+        # without the table the placeholders are not numbers: nothing parses
+        assert correct(**kw) == [0.0] * len(samples)
+
+
+def test_a_dataset_must_match_the_models_placeholders(
+    tiny, tiny_placeholders, small_bench, tmp_path
+):
+    from training.common import writes_placeholders
+    from training.sft import train_sft
+
+    assert writes_placeholders(tiny_placeholders) and not writes_placeholders(tiny)
+    samples = load_split(small_bench, "sft")
+    with pytest.raises(ValueError, match="placeholders=True"):
+        train_sft(tiny_placeholders, to_dataset(samples, "dsl", "short"), tmp_path / "a")
+    with pytest.raises(ValueError, match="tokenizer has none"):
+        train_sft(tiny, to_dataset(samples, "dsl", "short", placeholders=True), tmp_path / "b")

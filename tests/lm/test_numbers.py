@@ -1,0 +1,80 @@
+"""Number placeholders: the prompt's numbers as tokens, the answer's back as numbers."""
+
+from __future__ import annotations
+
+import pytest
+
+from m3pdsl.lm.numbers import (
+    MAX_PLACEHOLDERS,
+    NUMBER_RE,
+    PLACEHOLDER_TOKENS,
+    delexicalize,
+    delexicalize_messages,
+    encode_answer,
+    relexicalize,
+)
+
+
+def test_numbers_become_placeholders_by_value_and_names_stay():
+    text = (
+        "`box1` spans (2.0, -1.37) to (2.55, 2.28); `uav2` starts at (-2, 0.3). "
+        "The friction coefficient is 0.69. In 3D, l2 = 1.37."
+    )
+    out, table = delexicalize(text)
+    assert table == ["2.0", "1.37", "2.55", "2.28", "0.3", "0.69"]
+    # one placeholder per value (2.0 and 2, 1.37 twice), signs and names as written
+    assert out == (
+        "`box1` spans (<N0>, -<N1>) to (<N2>, <N3>); `uav2` starts at (-<N0>, <N4>). "
+        "The friction coefficient is <N5>. In 3D, l2 = <N1>."
+    )
+    # a second turn continues the table
+    out2, table2 = delexicalize("then 0.3 and 7.5", table)
+    assert out2 == "then <N4> and <N6>" and table2[-1] == "7.5"
+
+
+def test_only_user_turns_and_only_the_code_block():
+    msgs = [{"role": "system", "content": "in 2D"}, {"role": "user", "content": "go to (1.5, 3)"}]
+    out, table = delexicalize_messages(msgs)
+    assert out[0] == msgs[0] and out[1]["content"] == "go to (<N0>, <N1>)"
+    assert msgs[1]["content"] == "go to (1.5, 3)"  # the input is not changed
+    answer = "<think>\n3 steps to 1.5\n</think>\n<code>\ngoal (1.5, 3)\nsteps 4\n</code>"
+    enc = encode_answer(answer, table)
+    assert enc == "<think>\n3 steps to 1.5\n</think>\n<code>\ngoal (<N0>, <N1>)\nsteps 4\n</code>"
+    assert relexicalize(enc, table) == answer
+
+
+def test_relexicalize_renders_integral_values_as_integers_and_keeps_unknown_indices():
+    table = ["3.0", "0.25"]
+    assert relexicalize("[-<N0>, <N0>] x <N1>", table) == "[-3, 3] x 0.25"
+    # an index the prompt does not have stays as written: the answer then fails to parse
+    assert relexicalize("(<N1>, <N7>)", table) == "(0.25, <N7>)"
+    assert relexicalize("(<N1>)", []) == "(<N1>)"
+
+
+def test_the_table_is_capped_at_the_placeholder_tokens():
+    text = " ".join(f"{i}.5" for i in range(MAX_PLACEHOLDERS + 5))
+    out, table = delexicalize(text)
+    assert len(table) == MAX_PLACEHOLDERS
+    assert out.split()[-1] == f"{MAX_PLACEHOLDERS + 4}.5"
+    assert out.split()[MAX_PLACEHOLDERS - 1] == PLACEHOLDER_TOKENS[-1]
+
+
+@pytest.mark.parametrize("fmt", ["dsl", "python"])
+def test_every_corpus_answer_comes_back(small_bench, fmt):
+    """Encoding a reference answer and relexicalizing it gives the answer back (the mission
+    language writes integral numbers as integers, so its text is the same; a program's numbers
+    have the same values), and every number of a mission is one the instruction states."""
+    from m3pdsl.bench.oracle import load_samples
+    from m3pdsl.lm.prompt import messages, target
+
+    for s in load_samples(small_bench, "grpo"):
+        _, table = delexicalize_messages(messages(s, fmt, environment=False, system=""))
+        ref = target(s, fmt)
+        enc = encode_answer(ref, table)
+        back = relexicalize(enc, table)
+        if fmt == "dsl":
+            assert back == ref, s["id"]
+            assert not NUMBER_RE.findall(enc.split("<code>")[1]), s["id"]
+        else:
+            values = [float(x) for x in NUMBER_RE.findall(back)]
+            assert values == [float(x) for x in NUMBER_RE.findall(ref)], s["id"]
