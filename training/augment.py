@@ -60,32 +60,51 @@ def perturb_numbers(sample: dict, rng: random.Random, scale: float = 0.15) -> di
     return out
 
 
-def _compiles(mission: str) -> bool:
+def _compiled(mission: str):
+    """The mission's IR, or None when it no longer checks."""
     from m3pdsl.compiler import compile_text
     from m3pdsl.diagnostics import MissionError
 
     try:
-        compile_text(mission, "variant.m3p")
+        return compile_text(mission, "variant.m3p")
     except MissionError:
-        return False
-    return True
+        return None
 
 
-def augmented(samples: Iterable[dict], variants: int, seed: int = 0) -> list[dict]:
+def reworded(sample: dict, mission_ir, rng) -> dict:
+    """`sample` with its instruction written anew from `mission_ir` (the bench's own writer,
+    `m3pdsl.bench.instructions.describe`, with another draw of phrasings and sentence order)."""
+    from m3pdsl.bench.instructions import describe
+
+    return dict(sample, instruction=describe(mission_ir, sample["family"], rng))
+
+
+def augmented(
+    samples: Iterable[dict], variants: int, seed: int = 0, reword: bool = False
+) -> list[dict]:
     """The samples, then `variants - 1` perturbed variants of each (round by round). A variant
     whose mission no longer checks (a polygon moved out of convexity, a box turned inside out)
-    is drawn again, up to three times, else the original stands in for it."""
+    is drawn again, up to three times, else the original stands in for it. With `reword`, a
+    variant's instruction is also written anew from its mission (`reworded`): the same task in
+    other words and another sentence order, so that where a number sits in the instruction
+    changes too and a model cannot learn its place by heart."""
+    import numpy as np
+
     base = list(samples)
     rng = random.Random(seed)
     out = list(base)
     for k in range(1, variants):
-        for s in base:
-            v = s
+        for i, s in enumerate(base):
+            v, ir = s, None
             for _ in range(3):
                 cand = perturb_numbers(s, rng)
-                if _compiles(cand["mission"]):
+                ir = _compiled(cand["mission"])
+                if ir is not None:
                     v = cand
                     break
+            if reword:
+                ir = ir if v is not s else _compiled(s["mission"])
+                v = reworded(v, ir, np.random.default_rng([seed, k, i]))
             v = dict(v, id=f"{s['id']}#aug{k}")
             out.append(v)
     return out
@@ -123,4 +142,4 @@ def with_copy_rows(rows: list[dict], samples: list[dict], share: float, seed: in
     return out
 
 
-__all__ = ["augmented", "number_copy_row", "perturb_numbers", "with_copy_rows"]
+__all__ = ["augmented", "number_copy_row", "perturb_numbers", "reworded", "with_copy_rows"]

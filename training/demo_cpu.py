@@ -78,6 +78,8 @@ def _label(name: str, a) -> str:
     label = STAGE_LABELS[name]
     if name == "warmup" and a.augment:
         label = AUGMENTED_WARMUP
+        if a.reword:
+            label += ", each variant's instruction written anew (other phrasings and order)"
     if name == "warmup" and a.copy_share:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
     if a.placeholders and name in ("warmup", "sft", "grpo"):
@@ -143,6 +145,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="warm-up on number-perturbed variants (training.augment): one fresh variant of "
         "every sample per epoch, so that the model copies numbers instead of memorizing them",
+    )
+    p.add_argument(
+        "--reword",
+        action="store_true",
+        help="with --augment: each variant's instruction is written anew from its mission "
+        "(the bench's writer, other phrasings and sentence order)",
     )
     p.add_argument(
         "--copy-share",
@@ -242,7 +250,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             from training.augment import augmented
 
             variants = max(1, round(epochs))
-            rows = augmented(train, variants, seed=0)
+            rows = augmented(train, variants, seed=0, reword=a.reword)
             epochs = epochs / variants
         data = to_dataset(rows, fmt, "short", placeholders=a.placeholders)
         if a.copy_share > 0:
@@ -393,6 +401,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     a = parser.parse_args(argv)
+    if a.reword and not a.augment:
+        parser.error("--reword rewrites the --augment variants' instructions: add --augment")
     if a.placeholders and a.copy_share:
         parser.error(
             "--copy-share exercises copy literal numbers: leave it out with --placeholders"

@@ -14,9 +14,11 @@ numbers right). With placeholders, copying a number is copying one token:
   to parse, as a wrong number would fail to verify.
 
 Only the `<code>` block of an answer is encoded (the rationale's counts are words of its own).
-Signs stay text (`-<N3>`): the unsigned value is what the instruction states. A value with an
-integral number renders as an integer (`2.0` comes back as `2`), which reads the same in the
-mission language and in a Python program that uses it as a count or an index.
+A sign belongs to its number (`-1.39` is one placeholder, `1.39` another): with the sign as text
+before the placeholder, the model has to decide the sign before it has picked the number, and a
+third of the CPU demo's copied numbers came out with the wrong sign. A value with an integral
+number renders as an integer (`2.0` comes back as `2`), which reads the same in the mission
+language and in a Python program that uses it as a count or an index.
 
 A model's tokenizer says whether it writes placeholders (`uses_placeholders`): the tokens are
 added to the tokenizer that `m3pdsl.lm.tiny.build_tiny(placeholders=True)` builds, and every
@@ -31,9 +33,10 @@ from collections.abc import Sequence
 MAX_PLACEHOLDERS = 128
 PLACEHOLDER_TOKENS: tuple[str, ...] = tuple(f"<N{i}>" for i in range(MAX_PLACEHOLDERS))
 
-# An unsigned decimal literal that is not part of a name (`box1`, `l2`, `3D`) or of a longer
-# number; a sentence's full stop after it (`0.69.`) is not a decimal point.
-NUMBER_RE = re.compile(r"(?<![\w.])\d+(?:\.\d+)?(?!\w)(?!\.\d)")
+# A decimal literal that is not part of a name (`box1`, `l2`, `3D`) or of a longer number, with
+# its minus sign unless the minus follows a name, a number or a bracket (`x-1` subtracts); a
+# sentence's full stop after it (`0.69.`) is not a decimal point.
+NUMBER_RE = re.compile(r"(?:(?<![\w.)\]])-)?(?<![\w.])\d+(?:\.\d+)?(?!\w)(?!\.\d)")
 PLACEHOLDER_RE = re.compile(r"<N(\d+)>")
 _CODE_RE = re.compile(r"(<code>)(.*?)(</code>|\Z)", re.S)
 

@@ -21,15 +21,17 @@ def test_numbers_become_placeholders_by_value_and_names_stay():
         "The friction coefficient is 0.69. In 3D, l2 = 1.37."
     )
     out, table = delexicalize(text)
-    assert table == ["2.0", "1.37", "2.55", "2.28", "0.3", "0.69"]
-    # one placeholder per value (2.0 and 2, 1.37 twice), signs and names as written
+    assert table == ["2.0", "-1.37", "2.55", "2.28", "-2", "0.3", "0.69", "1.37"]
+    # one placeholder per signed value (2.0 and 2 would share one), names as written
     assert out == (
-        "`box1` spans (<N0>, -<N1>) to (<N2>, <N3>); `uav2` starts at (-<N0>, <N4>). "
-        "The friction coefficient is <N5>. In 3D, l2 = <N1>."
+        "`box1` spans (<N0>, <N1>) to (<N2>, <N3>); `uav2` starts at (<N4>, <N5>). "
+        "The friction coefficient is <N6>. In 3D, l2 = <N7>."
     )
     # a second turn continues the table
-    out2, table2 = delexicalize("then 0.3 and 7.5", table)
-    assert out2 == "then <N4> and <N6>" and table2[-1] == "7.5"
+    out2, table2 = delexicalize("then 0.3, -2.0 and 7.5", table)
+    assert out2 == "then <N5>, <N4> and <N8>" and table2[-1] == "7.5"
+    # a minus after a name or a bracket is a subtraction, not a sign
+    assert delexicalize("x-1.5 (2)-1.5")[1] == ["1.5", "2"]
 
 
 def test_only_user_turns_and_only_the_code_block():
@@ -44,10 +46,10 @@ def test_only_user_turns_and_only_the_code_block():
 
 
 def test_relexicalize_renders_integral_values_as_integers_and_keeps_unknown_indices():
-    table = ["3.0", "0.25"]
-    assert relexicalize("[-<N0>, <N0>] x <N1>", table) == "[-3, 3] x 0.25"
+    table = ["-3.0", "3.0", "0.25"]
+    assert relexicalize("[<N0>, <N1>] x <N2>", table) == "[-3, 3] x 0.25"
     # an index the prompt does not have stays as written: the answer then fails to parse
-    assert relexicalize("(<N1>, <N7>)", table) == "(0.25, <N7>)"
+    assert relexicalize("(<N2>, <N7>)", table) == "(0.25, <N7>)"
     assert relexicalize("(<N1>)", []) == "(<N1>)"
 
 

@@ -298,6 +298,30 @@ def test_number_perturbation_moves_instruction_and_answer_together(small_bench):
     assert len({r["id"] for r in rows}) == len(rows)
 
 
+def test_reworded_variants_state_every_number_their_mission_copies(small_bench):
+    from m3pdsl.lm.numbers import NUMBER_RE, delexicalize, encode_answer
+    from training.augment import augmented
+
+    base = load_samples(small_bench, "grpo")
+    rows = augmented(base, 3, seed=0, reword=True)
+    assert len(rows) == 3 * len(base)
+    variants = rows[len(base) :]
+
+    # other words or another order (numbers aside) for most variants
+    def words(text: str) -> str:
+        return NUMBER_RE.sub("#", text)
+
+    changed = sum(
+        words(v["instruction"]) != words(s["instruction"])
+        for v, s in zip(variants, base * 2, strict=True)
+    )
+    assert changed >= len(variants) // 2, changed
+    for v in variants:
+        _, table = delexicalize(f"INSTRUCTION:\n{v['instruction']}")
+        code = encode_answer(target(v, "dsl"), table).split("<code>")[1]
+        assert not NUMBER_RE.findall(code), v["id"]
+
+
 def test_number_copy_rows_ask_for_the_instructions_numbers_in_order(small_bench):
     from training.augment import COPY_HEADER, number_copy_row, with_copy_rows
 
