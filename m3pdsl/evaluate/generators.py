@@ -35,7 +35,12 @@ from typing import Any
 
 from m3pdsl.evaluate.grammar import TAGS, answer_conforms, answer_grammar
 from m3pdsl.lm.completion import parse_completion
-from m3pdsl.lm.numbers import delexicalize_messages, relexicalize, uses_placeholders
+from m3pdsl.lm.numbers import (
+    PLACEHOLDER_TOKENS,
+    delexicalize_messages,
+    relexicalize,
+    uses_placeholders,
+)
 
 Messages = list[dict[str, str]]
 
@@ -273,8 +278,12 @@ class LocalModel:
         temperature: float = 0.0,
         top_p: float = 1.0,
         seed: int | None = 0,
+        tables: list[list[str]] | None = None,
     ) -> list[tuple[list[int], str]]:
-        """(completion ids, finish reason) per prompt; left padding, stops at EOS."""
+        """(completion ids, finish reason) per prompt; left padding, stops at EOS. For a model
+        that writes number placeholders, `tables` (each prompt's, from `prompt_ids`) keeps a
+        prompt's answer to the placeholders its prompt has: one the prompt lacks stands for no
+        number, so it is never sampled (as a grammar masks what cannot parse)."""
         import torch
 
         pad = self.tokenizer.pad_token_id
@@ -291,6 +300,8 @@ class LocalModel:
             kwargs.update(temperature=None, top_p=None, top_k=None)
         if seed is not None:
             torch.manual_seed(seed)
+        if self.placeholders and tables is not None:
+            kwargs["logits_processor"] = [self._placeholder_mask([len(t) for t in tables])]
         with torch.no_grad():
             out = self.model.generate(
                 input_ids=ids.to(self.device),
@@ -305,6 +316,23 @@ class LocalModel:
             cut = next((j for j, t in enumerate(row) if t in self.eos_ids), None)
             results.append((row, "length") if cut is None else (row[:cut], "stop"))
         return results
+
+    def _placeholder_mask(self, counts: list[int]):
+        """A logits processor that bans, in row i, the placeholders from `counts[i]` on."""
+        import torch
+        from transformers import LogitsProcessor
+
+        ids = self.tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS))
+        vocab = self.model.get_output_embeddings().weight.shape[0]
+        banned = torch.zeros((len(counts), vocab), dtype=torch.bool)
+        for i, n in enumerate(counts):
+            banned[i, ids[n:]] = True
+
+        class _Mask(LogitsProcessor):
+            def __call__(self, input_ids, scores):
+                return scores.masked_fill(banned[:, : scores.shape[1]].to(scores.device), -1e9)
+
+        return _Mask()
 
     # constrained, one at a time ----------------------------------------------------------
 
@@ -482,7 +510,12 @@ class TransformersGenerator(Generator):
             for start in range(0, len(ids), self.batch_size):
                 chunk = ids[start : start + self.batch_size]
                 outs += self.lm.generate_batch(
-                    chunk, self.max_new_tokens, self.temperature, self.top_p, seed + start
+                    chunk,
+                    self.max_new_tokens,
+                    self.temperature,
+                    self.top_p,
+                    seed + start,
+                    tables=[t for _, t in encoded[start : start + self.batch_size]],
                 )
         each = (time.perf_counter() - t0) / max(1, len(ids))
         return [

@@ -148,7 +148,7 @@ class ChatApp:
                 )
             else:
                 ids, finish = self.lm.generate_batch(
-                    [prompt], max_tokens, temperature, top_p, seed
+                    [prompt], max_tokens, temperature, top_p, seed, tables=[table]
                 )[0]
             text = self.lm.decode(ids, table)
         return {

@@ -385,6 +385,24 @@ def test_a_placeholder_model_reads_and_writes_numbers_as_single_tokens(
         TransformersGenerator(lm, grammar=True)
 
 
+def test_a_prompt_only_gets_the_placeholders_it_has(tiny_placeholders):
+    """The random model samples placeholders freely; with the prompt's table it samples none
+    that the prompt lacks (so every placeholder of the answer decodes to a number)."""
+    from m3pdsl.evaluate.generators import LocalModel
+    from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS
+
+    lm = LocalModel(tiny_placeholders)
+    ids, table = lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to (1.5, 0)"}])
+    assert len(table) == 3
+    known = set(lm.tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS[:3])))
+    every = set(lm.tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS)))
+    free = [lm.generate_batch([ids], 300, 1.5, 1.0, seed)[0][0] for seed in range(3)]
+    masked = [lm.generate_batch([ids], 300, 1.5, 1.0, seed, [table])[0][0] for seed in range(3)]
+    assert any(t in every - known for out in free for t in out)
+    assert not any(t in every - known for out in masked for t in out)
+    assert any(t in known for out in masked for t in out)
+
+
 def test_rewards_score_placeholder_answers_with_their_numbers(small_bench):
     samples = load_split(small_bench, "eval", families=["footstep", "finger-selection"])
     ds = to_dataset(samples, "dsl", "short", placeholders=True)
