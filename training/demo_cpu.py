@@ -7,8 +7,15 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
 (`dsl`, `python`):
 
 - stage 0, supervised warm-up (full weights): every reference answer of the GRPO split (which
-  holds the SFT split) for `--warmup-epochs` (`--python-warmup-epochs`). Not in the paper: its
-  base model is pretrained, a random one learns nothing from 100 demonstrations.
+  holds the SFT split) for `--warmup-epochs` (`--python-warmup-epochs`), each epoch a fresh
+  variant of every sample (numbers moved, the instruction written anew from the mission:
+  `--augment --reword`, `training.augment`). Not in the paper: its base model is pretrained, a
+  random one learns nothing from 100 demonstrations.
+
+The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
+`m3pdsl.lm.numbers`): a tiny model learns the missions' structure long before it learns to copy
+a coordinate digit by digit, and a placeholder is one token to copy. `--no-placeholders
+--no-augment` is the literal-number recipe of the first runs (see training/README.md).
 - stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split's
   samples among them.
 - evaluation "after SFT" (stages 0 and 1).
@@ -131,26 +138,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="small", choices=("test", "small", "base"))
     p.add_argument("--vocab-size", type=int, default=2048)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 on shared cores)")
-    p.add_argument("--warmup-epochs", type=float, default=28.0)
+    p.add_argument("--warmup-epochs", type=float, default=40.0)
     p.add_argument(
         "--python-warmup-epochs",
         type=float,
         default=12.0,
-        help="warm-up epochs for python (a program is ~2.5x a mission's tokens: 12 epochs cost "
-        "about what the missions' 28 do)",
+        help="warm-up epochs for python (a program is several times a mission's tokens: with "
+        "placeholders, 12 epochs took 31.5 CPU-min where the missions' 40 took 40.7)",
     )
     p.add_argument("--warmup-lr", type=float, default=3e-3)
     p.add_argument(
         "--augment",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=True,
         help="warm-up on number-perturbed variants (training.augment): one fresh variant of "
-        "every sample per epoch, so that the model copies numbers instead of memorizing them",
+        "every sample per epoch, so that the model copies numbers instead of memorizing them "
+        "(default: on)",
     )
     p.add_argument(
         "--reword",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=True,
         help="with --augment: each variant's instruction is written anew from its mission "
-        "(the bench's writer, other phrasings and sentence order)",
+        "(the bench's writer, other phrasings and sentence order; default: on)",
     )
     p.add_argument(
         "--copy-share",
@@ -161,10 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--placeholders",
-        action="store_true",
-        help="the model writes the instruction's numbers as placeholder tokens "
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the model reads and writes the instruction's numbers as placeholder tokens "
         "(m3pdsl.lm.numbers): copying a number is copying one token; the generators and the "
-        "rewards put the numbers back before scoring",
+        "rewards put the numbers back before scoring (default: on)",
     )
     p.add_argument("--warmup-batch", type=int, default=4)
     p.add_argument("--sft-epochs", type=float, default=1.0)
@@ -402,11 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     a = parser.parse_args(argv)
     if a.reword and not a.augment:
-        parser.error("--reword rewrites the --augment variants' instructions: add --augment")
+        a.reword = False  # it rewrites the variants' instructions: no variants, nothing to do
     if a.placeholders and a.copy_share:
-        parser.error(
-            "--copy-share exercises copy literal numbers: leave it out with --placeholders"
-        )
+        parser.error("--copy-share exercises copy literal numbers: add --no-placeholders")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -426,3 +426,25 @@ def test_a_dataset_must_match_the_models_placeholders(
         train_sft(tiny_placeholders, to_dataset(samples, "dsl", "short"), tmp_path / "a")
     with pytest.raises(ValueError, match="tokenizer has none"):
         train_sft(tiny, to_dataset(samples, "dsl", "short", placeholders=True), tmp_path / "b")
+
+
+@pytest.mark.slow
+def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
+    """`training.demo_cpu` with its defaults (placeholders, reworded augmented warm-up), cut
+    down to a few steps: every stage runs and the table's numbers come from real evaluations."""
+    from training.demo_cpu import main
+
+    out = tmp_path / "demo"
+    args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl"]
+    args += ["--families", "footstep", "finger-selection", "--size", "test", "--vocab-size", "512"]
+    args += ["--warmup-epochs", "2", "--grpo-steps", "1", "--grpo-batch", "4"]
+    args += ["--eval-limit", "2", "--workers", "1", "--eval-time-limit", "10"]
+    assert main(args) == 0
+    doc = json.loads((out / "demo.json").read_text())
+    rec = doc["summary"]["dsl"]
+    assert rec["n_eval"] == 2 and 0.0 <= rec["sr_single_grpo"] <= 100.0
+    assert doc["settings"]["placeholders"] and doc["settings"]["reword"]
+    assert json.loads((out / "dsl" / "eval_grpo.json").read_text())["records"]
+    # the initial model writes placeholders; asking for a literal-number run in its folder fails
+    with pytest.raises(SystemExit):
+        main([*args, "--no-placeholders"])
