@@ -35,6 +35,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from m3pdsl.lm.numbers import uses_placeholders
 from training.common import (
     LORA_ALPHA,
     LORA_R,
@@ -156,7 +157,7 @@ def train_grpo(
     clock = CpuClock.start()
     tok = load_tokenizer(model_dir)
     check_placeholders(tok, train_dataset)
-    if grammar and writes_placeholders(model_dir):
+    if grammar and uses_placeholders(tok):
         raise ValueError(
             "the model writes number placeholders (<N0>, ...), which the answer grammar does "
             "not allow: train it without grammar"
