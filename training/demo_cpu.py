@@ -11,11 +11,6 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
   variant of every sample (numbers moved, the instruction written anew from the mission:
   `--augment --reword`, `training.augment`). Not in the paper: its base model is pretrained, a
   random one learns nothing from 100 demonstrations.
-
-The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
-`m3pdsl.lm.numbers`): a tiny model learns the missions' structure long before it learns to copy
-a coordinate digit by digit, and a placeholder is one token to copy. `--no-placeholders
---no-augment` is the literal-number recipe of the first runs (see training/README.md).
 - stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split's
   samples among them.
 - evaluation "after SFT" (stages 0 and 1).
@@ -24,6 +19,11 @@ a coordinate digit by digit, and a placeholder is one token to copy. `--no-place
   stage-1 adapter on GRPO-split prompts, rewards scored in a warm killable pool with a short
   solver time limit.
 - evaluation "after GRPO".
+
+The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
+`m3pdsl.lm.numbers`): a tiny model learns the missions' structure long before it learns to copy
+a coordinate digit by digit, and a placeholder is one token to copy. `--no-placeholders
+--no-augment` is the literal-number recipe of the first runs (see training/README.md).
 
 By default the run keeps to the five single-modal families (train and eval): the budget is
 60 CPU-minutes for the mission language, and the goal is single-modal SR; `--families` with no
