@@ -377,9 +377,9 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     tri = ik.sector_triangles(facets)
     ubox = np.abs(tri).reshape(-1, 2).max(axis=0)
     group = s.counts()
-    with s.placed(PHASES["agent"], group, _ROLE["chain"]):
+    with s.placed(PHASES["agent"], group, ROLES["chain"]):
         P, U, Z, Q = _chain_variables(s, name, lengths, facets, K, lo, hi, ubox)
-    with s.placed(PHASES["agent"], group, _ROLE["rotation"]):
+    with s.placed(PHASES["agent"], group, ROLES["rotation"]):
         W = m.add_vars(f"{name}.W", (L, facets, 3), lb=0.0, ub=1.0)
     chain = ik.Chain(P, U, Z, None, Q, W, tuple(float(x) for x in lengths), K, facets)  # type: ignore[arg-type]
     pivots, rotations = s.var(P), s.var(U)
@@ -394,9 +394,6 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     agent = Agent(name, kind, var_dict, data)
     s.add_agent(agent, [blk for blk in (P, U, Z, Q, W) if blk is not None])
     return agent, pivots, rotations, collision, var_dict
-
-
-_ROLE = ROLES
 
 
 def _chain_variables(s: Session, name: str, lengths, facets: int, K: int, lo, hi, ubox):
@@ -539,7 +536,7 @@ def _add_selection(
             f"cannot select {count} contacts out of {len(contacts)} candidates: give a finer "
             "delta to sample_finger_contact_candidates"
         )
-    with s.placed(PHASES["agent"], group, _ROLE["selection"]):
+    with s.placed(PHASES["agent"], group, ROLES["selection"]):
         sel = grasp.add_contact_selection(
             s.model, name, contacts, count, "fingers" if kind == "fingers" else "gripper"
         )
@@ -754,14 +751,14 @@ def add_collision_free_constraints(
         L, K = chain.num_links, chain.samples
         base = _scope(s, f"{agent.name}.collision")
         group = agent.data["group"]
-        with s.placed(PHASES["agent"], group, _ROLE["regions"]):
+        with s.placed(PHASES["agent"], group, ROLES["regions"]):
             H = s.model.add_vars(
                 f"{base}.H", (L * (K + 1), len(regions)), kind="binary", quantity=f"{base}.regions"
             )
         s.claim(agent, H)
         chain = dataclasses.replace(chain, H=H)
         agent.data["chain"] = chain
-        with s.placed(PHASES["agent"], group, _ROLE["chain"]):
+        with s.placed(PHASES["agent"], group, ROLES["chain"]):
             ik.add_assignment(s.model, f"{base}.assign", H)
             margin = np.full(L * (K + 1) + 1, float(safety))
             if projection_clearance:
@@ -1037,7 +1034,7 @@ def add_kinematic_constraints(
         )
     n0 = len(s.model.constraint_blocks)
     name = _scope(s, f"{agent.name}.kinematics")
-    with s.placed(PHASES["agent"], agent.data["group"], _ROLE["chain"]):
+    with s.placed(PHASES["agent"], agent.data["group"], ROLES["chain"]):
         ik.add_forward_kinematics(s.model, name, chain.P, chain.U, lengths)
         ik.add_sector_choice(s.model, name, chain.Z)
         ik.add_rotation_hull(
@@ -1208,7 +1205,7 @@ def add_end_effector_constraints(
             else _workspace(s, "add_end_effector_constraints")
         )
         group = agent.data["group"]
-        with s.placed(PHASES["agent"], group, _ROLE["held"]):
+        with s.placed(PHASES["agent"], group, ROLES["held"]):
             held = grasp.add_held_contact(s.model, _scope(s, f"{agent.name}.held"), sel, lo, hi)
         s.claim(agent, held.Y)
         s.claim(agent, held.h)
@@ -1220,7 +1217,7 @@ def add_end_effector_constraints(
             pass  # no chain holds it (yet): the contact is free among the selected ones
         elif chain_agent is not None and end_effector is None:
             chain: ik.Chain = chain_agent.data["chain"]
-            with s.placed(PHASES["agent"], group, _ROLE["tip"]):
+            with s.placed(PHASES["agent"], group, ROLES["tip"]):
                 add_equal(s.model, _scope(s, f"{chain_agent.name}.tip"), chain.tip, held.Y.index)
             _keep_off_object(s, chain_agent, agent)
         elif not _is_expr(_value(end_effector)):
@@ -1235,7 +1232,7 @@ def add_end_effector_constraints(
                 # the contact: it keeps off the object as a gripper's does
                 holder = _chain_holding(s, flat)
                 tip = holder is not None and np.array_equal(holder.data["chain"].tip, flat)
-                where = (PHASES["agent"], group, _ROLE["tip"]) if tip else (PHASES["couplings"],)
+                where = (PHASES["agent"], group, ROLES["tip"]) if tip else (PHASES["couplings"],)
                 with s.placed(*where):
                     add_equal(s.model, _scope(s, f"{agent.name}.end_effector"), cols, held.Y.index)
                 if holder is not None:
@@ -1288,7 +1285,7 @@ def add_wrench_constraints(
         contacts = Contacts(pts, nrm / n, sel.candidates.faces)
     n0 = len(s.model.constraint_blocks)
     name = _scope(s, f"{agent.name}.wrench")
-    with s.placed(PHASES["agent"], agent.data["group"], _ROLE["wrench"]):
+    with s.placed(PHASES["agent"], agent.data["group"], ROLES["wrench"]):
         rho = grasp.add_wrench(
             s.model,
             name,

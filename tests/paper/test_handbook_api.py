@@ -71,6 +71,10 @@ def test_exports_exactly_the_papers_24_names():
     assert sorted(handbook.__all__) == sorted(PAPER_API)
     assert len(handbook.__all__) == 24
     assert all(callable(getattr(handbook, n)) for n in handbook.__all__)
+    # the sandbox keeps its own copy, to tell a paper program without importing the handbook
+    from m3pdsl.sandbox import PAPER_API as SANDBOX_API
+
+    assert sorted(SANDBOX_API) == sorted(handbook.__all__)
 
 
 def test_run_log_file_and_model_call_log(tmp_path):
