@@ -110,6 +110,46 @@ def augmented(
     return out
 
 
+def checked_variants(
+    samples: Iterable[dict],
+    fmt: str = "dsl",
+    *,
+    seed: int = 1,
+    reword: bool = True,
+    workers: int = 2,
+    time_limit: float = 3.0,
+    timeout: float | None = None,
+) -> list[dict]:
+    """One fresh variant of each sample (`augmented`, drawn with `seed`) that is a sample in its
+    own right, for prompts that are scored (GRPO): its `ir` and `environment` are the variant
+    mission's, and it is kept only where its reference answer still scores correct against
+    them (`m3pdsl.lm.pool.score_many` with `time_limit`), so that its expected status holds.
+    A variant that no longer checks or whose reference no longer solves is dropped; its
+    `metrics` (the reference's path length, for the length ratio) are not recomputed and are
+    left out."""
+    from m3pdsl.bench.generate import environment
+    from m3pdsl.lm.pool import score_many
+    from m3pdsl.lm.prompt import target
+
+    base = list(samples)
+    cands = []
+    for v in augmented(base, 2, seed=seed, reword=reword)[len(base) :]:
+        ir = _compiled(v["mission"])
+        if ir is None:
+            continue
+        cands.append(dict(v, ir=ir.model_dump_json(), environment=environment(ir), metrics={}))
+    if not cands:
+        return []
+    scores = score_many(
+        [(v, target(v, fmt)) for v in cands],
+        fmt,
+        workers=workers,
+        time_limit=time_limit,
+        timeout=timeout,
+    )
+    return [v for v, sc in zip(cands, scores, strict=True) if sc["correct"]]
+
+
 _NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?![\w.])")
 COPY_HEADER = "NUMBERS:"
 
@@ -142,4 +182,11 @@ def with_copy_rows(rows: list[dict], samples: list[dict], share: float, seed: in
     return out
 
 
-__all__ = ["augmented", "number_copy_row", "perturb_numbers", "reworded", "with_copy_rows"]
+__all__ = [
+    "augmented",
+    "checked_variants",
+    "number_copy_row",
+    "perturb_numbers",
+    "reworded",
+    "with_copy_rows",
+]

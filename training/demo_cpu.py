@@ -17,7 +17,10 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
 - stage 2, GRPO (TRL's `GRPOTrainer`, the paper's four rewards weighted 1, 2, 1, 1, no KL term,
   4 generations a prompt, temperature 0.6, top-p 0.95, top-k 50, min-p 0.1), continuing the
   stage-1 adapter on GRPO-split prompts, rewards scored in a warm killable pool with a short
-  solver time limit.
+  solver time limit. `--grpo-variants` takes fresh variants of those samples as prompts
+  instead (`training.augment.checked_variants`: each with its own geometry, kept where its
+  reference still solves), and `--grpo-min-p 0 --grpo-temperature 1.2 --num-generations 8`
+  give the groups answers that differ; see training/README.md for what that measured.
 - evaluation "after GRPO".
 
 The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
@@ -89,6 +92,8 @@ def _label(name: str, a) -> str:
             label += ", each variant's instruction written anew (other phrasings and order)"
     if name == "warmup" and a.copy_share:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
+    if name == "grpo" and a.grpo_variants:
+        label += "; its prompts fresh variants of grpo-split samples, each checked to solve"
     if a.placeholders and name in ("warmup", "sft", "grpo"):
         label += "; the instruction's numbers as placeholder tokens"
     return label
@@ -138,13 +143,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="small", choices=("test", "small", "base"))
     p.add_argument("--vocab-size", type=int, default=2048)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 on shared cores)")
-    p.add_argument("--warmup-epochs", type=float, default=40.0)
+    p.add_argument(
+        "--warmup-epochs",
+        type=float,
+        default=52.0,
+        help="warm-up epochs for the mission language (52 took 51.6 CPU-min, 40 took 40.7; "
+        "SR after SFT 52.8%% against 44.5%%)",
+    )
     p.add_argument(
         "--python-warmup-epochs",
         type=float,
         default=12.0,
         help="warm-up epochs for python (a program is several times a mission's tokens: with "
-        "placeholders, 12 epochs took 31.5 CPU-min where the missions' 40 took 40.7)",
+        "placeholders, 12 epochs took 31.5 CPU-min where the missions' 52 took 51.6)",
     )
     p.add_argument("--warmup-lr", type=float, default=3e-3)
     p.add_argument(
@@ -186,6 +197,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grpo-batch", type=int, default=8, help="completions a step")
     p.add_argument("--num-generations", type=int, default=4)
     p.add_argument("--grpo-temperature", type=float, default=0.6)
+    p.add_argument(
+        "--grpo-min-p",
+        type=float,
+        default=0.1,
+        help="GRPO sampling's min-p (the paper's 0.1; 0 turns it off): with a confident model "
+        "it leaves one candidate token almost everywhere, and a group of one answer has no "
+        "advantage to learn from",
+    )
+    p.add_argument(
+        "--grpo-variants",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="GRPO prompts are fresh variants of grpo-split samples (numbers moved, reworded "
+        "with --reword; training.augment.checked_variants: each with its own geometry, kept "
+        "where its reference still solves), not the samples the warm-up learned by heart "
+        "(default: off)",
+    )
     p.add_argument("--reward-time-limit", type=float, default=3.0)
     p.add_argument("--reward-timeout", type=float, default=20.0)
     p.add_argument("--eval-time-limit", type=float, default=30.0)
@@ -301,6 +329,24 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
 
     def grpo_stage(path: Path) -> dict:
         prompts = select(train, families=a.grpo_families) if a.grpo_families else train
+        if a.grpo_variants:
+            import random
+
+            from training.augment import checked_variants
+
+            # what the steps consume (a quarter more: some variants no longer solve)
+            need = -(-a.grpo_steps * a.grpo_batch * 5 // (4 * a.num_generations))
+            picked = random.Random(0).sample(prompts, min(len(prompts), need))
+            prompts = checked_variants(
+                picked,
+                fmt,
+                seed=1000,
+                reword=a.reword,
+                workers=a.workers,
+                time_limit=a.reward_time_limit,
+                timeout=a.reward_timeout,
+            )
+            _log(f"{fmt}: {len(prompts)} of {len(picked)} fresh variants still solve: the prompts")
         return train_grpo(
             ckpt("sft"),
             to_dataset(prompts, fmt, "short", with_target=False, placeholders=a.placeholders),
@@ -315,6 +361,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             num_generations=a.num_generations,
             max_completion_length=completion_len,
             temperature=a.grpo_temperature,
+            min_p=a.grpo_min_p,
             logging_steps=1,
         )
 

@@ -322,6 +322,30 @@ def test_reworded_variants_state_every_number_their_mission_copies(small_bench):
         assert not NUMBER_RE.findall(code), v["id"]
 
 
+def test_checked_variants_are_scored_against_their_own_geometry(small_bench):
+    """A GRPO prompt made from a variant is judged by the variant's mission: its IR and
+    environment are the variant's, and its reference answer scores correct against them."""
+    from m3pdsl.bench.generate import environment
+    from m3pdsl.compiler import compile_text
+    from m3pdsl.lm import score_completion
+    from training.augment import checked_variants
+
+    base = load_samples(small_bench, "grpo")
+    kept = checked_variants(base, "dsl", seed=3, workers=1, time_limit=10.0)
+    assert kept, "no variant of the small bench solves"
+    by_id = {s["id"]: s for s in base}
+    moved = 0
+    for v in kept:
+        original = by_id[v["id"].removesuffix("#aug1")]
+        mission = compile_text(v["mission"], "variant.m3p")
+        assert v["ir"] == mission.model_dump_json()
+        assert v["environment"] == environment(mission)
+        assert v["metrics"] == {}
+        moved += v["ir"] != original["ir"]
+        assert score_completion(v, target(v, "dsl"), time_limit=10.0)["correct"], v["id"]
+    assert moved >= len(kept) // 2, moved
+
+
 def test_number_copy_rows_ask_for_the_instructions_numbers_in_order(small_bench):
     from training.augment import COPY_HEADER, number_copy_row, with_copy_rows
 
@@ -430,14 +454,16 @@ def test_a_dataset_must_match_the_models_placeholders(
 
 @pytest.mark.slow
 def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
-    """`training.demo_cpu` with its defaults (placeholders, reworded augmented warm-up), cut
-    down to a few steps: every stage runs and the table's numbers come from real evaluations."""
+    """`training.demo_cpu` with its defaults (placeholders, reworded augmented warm-up) and
+    GRPO on fresh variants without min-p, cut down to a few steps: every stage runs and the
+    table's numbers come from real evaluations."""
     from training.demo_cpu import main
 
     out = tmp_path / "demo"
     args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl"]
     args += ["--families", "footstep", "finger-selection", "--size", "test", "--vocab-size", "512"]
     args += ["--warmup-epochs", "2", "--grpo-steps", "1", "--grpo-batch", "4"]
+    args += ["--grpo-variants", "--grpo-min-p", "0"]
     args += ["--eval-limit", "2", "--workers", "1", "--eval-time-limit", "10"]
     assert main(args) == 0
     doc = json.loads((out / "demo.json").read_text())
@@ -445,6 +471,8 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     assert rec["n_eval"] == 2 and 0.0 <= rec["sr_single_grpo"] <= 100.0
     assert doc["settings"]["placeholders"] and doc["settings"]["reword"]
     assert json.loads((out / "dsl" / "eval_grpo.json").read_text())["records"]
+    grpo = json.loads((out / "dsl" / "grpo" / "training_info.json").read_text())
+    assert grpo["config"]["min_p"] == 0.0 and "fresh variants" in grpo["label"]
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
