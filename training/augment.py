@@ -88,26 +88,29 @@ def augmented(
     variant's instruction is also written anew from its mission (`reworded`): the same task in
     other words and another sentence order, so that where a number sits in the instruction
     changes too and a model cannot learn its place by heart."""
+    base = list(samples)
+    return base + [v for v, _ in _variants(base, variants, seed, reword)]
+
+
+def _variants(base: list[dict], variants: int, seed: int, reword: bool):
+    """The variants of `augmented`, round by round, each with its mission's IR (None where the
+    original stands in for it and nothing needed the original's IR)."""
     import numpy as np
 
-    base = list(samples)
     rng = random.Random(seed)
-    out = list(base)
     for k in range(1, variants):
         for i, s in enumerate(base):
             v, ir = s, None
             for _ in range(3):
                 cand = perturb_numbers(s, rng)
-                ir = _compiled(cand["mission"])
-                if ir is not None:
-                    v = cand
+                cand_ir = _compiled(cand["mission"])
+                if cand_ir is not None:
+                    v, ir = cand, cand_ir
                     break
             if reword:
-                ir = ir if v is not s else _compiled(s["mission"])
+                ir = ir if ir is not None else _compiled(s["mission"])
                 v = reworded(v, ir, np.random.default_rng([seed, k, i]))
-            v = dict(v, id=f"{s['id']}#aug{k}")
-            out.append(v)
-    return out
+            yield dict(v, id=f"{s['id']}#aug{k}"), ir
 
 
 def checked_variants(
@@ -131,10 +134,9 @@ def checked_variants(
     from m3pdsl.lm.pool import score_many
     from m3pdsl.lm.prompt import target
 
-    base = list(samples)
     cands = []
-    for v in augmented(base, 2, seed=seed, reword=reword)[len(base) :]:
-        ir = _compiled(v["mission"])
+    for v, ir in _variants(list(samples), 2, seed, reword):
+        ir = ir if ir is not None else _compiled(v["mission"])
         if ir is None:
             continue
         cands.append(dict(v, ir=ir.model_dump_json(), environment=environment(ir), metrics={}))
