@@ -117,12 +117,15 @@ def solve_mission(
         time_limit=time_left(time_limit, t1, 0.1),
         gap=gap,
         threads=threads,
+        hints=lowered.hints(),
     )
     t2 = time.perf_counter()
     times["solve"] = t2 - t1b
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
     if result.status is Status.INFEASIBLE:
         out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"
+    elif result.x is None and lowered.route_advice() is not None:
+        out.message = f"{result.message}; {lowered.route_advice()}"
     if result.x is None:
         return out
     out.paths = {n: result.value(tr.C) for n, tr in lowered.trajectories.items()}
@@ -337,6 +340,9 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
                 + ", ".join(links)
                 + " cannot all hold; loosen one of them (free a shared point, move a fixed one)"
             )
+    advice = lowered.route_advice()
+    if advice is not None:
+        return advice
     return (
         "the regions, the spatial instructions and the segment counts cannot all be met; "
         "give more `segments` or check that the instructions can be done in that order"

@@ -14,12 +14,18 @@ MIQP strategies (``miqp=``):
   assignment (the L1 objective's relaxation bound is often 0, and on hard missions, circles
   among them, the search then finds no incumbent at all), the rest of the time goes to the
   feasibility problem (no objective), which finds an assignment far sooner; stage 2 then
-  optimizes the trajectory for it, and the message says so.
+  optimizes the trajectory for it, and the message says so. Where the caller passes ``hints``
+  (partial assignments such as the compiler's routes through the safe regions), the
+  feasibility problem with each hint's columns fixed is tried first, each with at most
+  ``HINT_SHARE`` of the time left, before the whole feasibility problem.
   The two QP stages go to ``qp_solver``: ``"auto"`` takes Clarabel (an interior-point solver
   that ships with CVXPY) where it is installed, else the MILP solver itself; measured on a
   4,000-column trajectory QP, Clarabel took 0.09 s where HiGHS's active-set QP took 15 s.
   ``qp_solver="highs"`` (or ``"pyomo/highs"``) keeps every stage on one solver.
 * ``"auto"``: native when the solver can, else ``milp+qp``.
+
+A native solve that stops at a limit without a solution tries the ``hints`` the same way, on
+the model itself; a solution found so is reported FEASIBLE without a bound.
 """
 
 from __future__ import annotations
@@ -57,12 +63,15 @@ def solve(
     verbose: bool = False,
     miqp: str = "auto",
     qp_solver: str = "auto",
+    hints: Sequence[tuple[np.ndarray, np.ndarray]] = (),
 ) -> SolveResult:
     """Solve a flat model with ``solver`` through ``backend``.
 
     ``miqp`` picks the MIQP strategy and ``qp_solver`` the solver of its QP stages
     (``"auto"``, ``"<solver>"`` of the same backend, or ``"<backend>/<solver>"``); both are
-    described in this module's docstring.
+    described in this module's docstring. ``hints`` are partial assignments (columns, values),
+    such as the compiler's routes (`Lowered.hints`), tried in turn when the search stops at a
+    limit without a solution (see the module docstring).
 
     Raises :class:`SolverError` for a request that cannot be served (unknown or missing solver,
     a problem class or option the solver lacks, a model over Gurobi's size-limited license as
@@ -105,11 +114,56 @@ def solve(
         )
     if strategy == "native":
         _check_license(model, caps, report)
-        return _finish(model, _run(be, model, caps, options), caps, options)
+        started = time.perf_counter()
+        raw = _run(be, model, caps, options)
+        if raw.x is None and raw.outcome in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT) and hints:
+            found, spent, note = _search_hints(be, caps, model, hints, options, started)
+            stopped = _finish(model, raw, caps, options).message
+            raw = dataclasses.replace(
+                found or raw, solve_time_s=raw.solve_time_s + spent, bound=None
+            )
+            res = _finish(model, raw, caps, options)
+            if found is not None:
+                res.status = Status.FEASIBLE
+                res.gap = None
+            res.message = f"{stopped}; {note}" + (
+                f" ({caps.solver} status {found.solver_status})" if found is not None else ""
+            )
+            return res
+        return _finish(model, raw, caps, options)
     qp_be, qp_caps = _qp_stage_solver(be, caps, qp_solver, time_limit is not None)
     lin = model.linearized()
     _check_license(lin, caps, report)
-    return _solve_milp_qp(be, caps, model, lin, options, qp_be, qp_caps)
+    return _solve_milp_qp(be, caps, model, lin, options, qp_be, qp_caps, hints)
+
+
+HINT_SHARE = 0.5  # of the time left, the most one hint's search may take
+
+
+def _search_hints(
+    be: Backend,
+    caps: SolverCapabilities,
+    model: FlatModel,
+    hints: Sequence[tuple[np.ndarray, np.ndarray]],
+    options: SolveOptions,
+    started: float,
+) -> tuple[RawSolve | None, float, str]:
+    """Search `model` with each hint's columns fixed, in turn, until one gives a solution of
+    `model`: (that run or None, solve time spent, which hint gave it, for the message)."""
+    spent = 0.0
+    for k, (cols, vals) in enumerate(hints):
+        left = time_left(options.time_limit, started, 0.05)
+        share = None if left is None else max(HINT_SHARE * left, 0.05 * options.time_limit)
+        run = _run(
+            be,
+            model.with_columns_fixed(cols, vals),
+            caps,
+            dataclasses.replace(options, time_limit=share),
+        )
+        spent += run.solve_time_s
+        if run.x is not None and model.violation(run.x[: model.num_vars]).worst <= INCUMBENT_TOL:
+            return run, spent, f"hint {k + 1} of {len(hints)} (a route's regions fixed) gave one"
+    return None, spent, f"none of the {len(hints)} hints gave one"
 
 
 def _qp_stage_solver(
@@ -238,14 +292,14 @@ def _finish(
         if x is not None:
             status = Status.FEASIBLE
             why = (
-                f"time limit of {options.time_limit} s reached with a solution"
+                f"time limit of {options.time_limit:.4g} s reached with a solution"
                 if o is Outcome.TIME_LIMIT
                 else "a solver limit was reached with a solution"
             )
         elif o is Outcome.TIME_LIMIT:
             status, why = (
                 Status.TIME_LIMIT,
-                f"time limit of {options.time_limit} s reached, no solution",
+                f"time limit of {options.time_limit:.4g} s reached, no solution",
             )
         else:
             status, why = Status.ERROR, "a solver limit was reached without a solution"
@@ -406,6 +460,7 @@ def _solve_milp_qp(
     options: SolveOptions,
     qp_be: Backend,
     qp_caps: SolverCapabilities,
+    hints: Sequence[tuple[np.ndarray, np.ndarray]] = (),
 ) -> SolveResult:
     """The milp+qp strategy (see the module docstring); ``lin`` is ``model.linearized()``."""
     started = time.perf_counter()
@@ -418,14 +473,24 @@ def _solve_milp_qp(
     fallback = None
     if milp.x is None and milp.outcome in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT):
         waited = time.perf_counter() - started
-        search = _run(be, lin.without_objective(), caps, _remaining(options, started, 0.1))
-        solve_time += search.solve_time_s
-        if search.x is not None and search.outcome is Outcome.OPTIMAL:
-            milp = dataclasses.replace(search, outcome=Outcome.TIME_LIMIT)
-            fallback = (
-                f"the MILP counterpart found no assignment in {waited:.3g} s; a feasibility "
-                "search found one"
+        found, spent, note = (None, 0.0, "")
+        if hints:
+            found, spent, note = _search_hints(
+                be, caps, lin.without_objective(), hints, options, started
             )
+            solve_time += spent
+        if found is not None:
+            milp = dataclasses.replace(found, outcome=Outcome.TIME_LIMIT)
+            fallback = f"the MILP counterpart found no assignment in {waited:.3g} s; {note}"
+        else:
+            search = _run(be, lin.without_objective(), caps, _remaining(options, started, 0.1))
+            solve_time += search.solve_time_s
+            if search.x is not None and search.outcome is Outcome.OPTIMAL:
+                milp = dataclasses.replace(search, outcome=Outcome.TIME_LIMIT)
+                fallback = (
+                    f"the MILP counterpart found no assignment in {waited:.3g} s; a feasibility "
+                    "search found one"
+                )
 
     def done(res: SolveResult, extra: str = "") -> SolveResult:
         res.strategy = "milp+qp"

@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from m3pdsl.compiler import route
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
     Region,
+    adjacency,
     ring_boxes,
     safe_regions,
     side_boxes,
@@ -86,7 +88,53 @@ class Lowered:
     holding: dict[str, str] = field(default_factory=dict)
     chain_regions: list[Region] | None = None
     infeasible: str | None = None  # a reason known before solving (no room for a side box, ...)
+    # the regions a UAV visits along the shortest route that meets its instructions
+    # (`compiler.route`): where the solver may look for a first solution (`hints`), and the
+    # fewest segments it can do with (`route_advice`)
+    routes: dict[str, np.ndarray] = field(default_factory=dict)
     region_time_s: float = 0.0
+
+    def route_advice(self) -> str | None:
+        """What to change when a UAV's segment count is below its route's length."""
+        for name, path in self.routes.items():
+            n = self.trajectories[name].segments
+            if n < len(path):
+                return (
+                    f"`{name}` has {n} segments, but the shortest route the compiler finds "
+                    f"through the safe regions for its instructions visits {len(path)} regions, "
+                    f"one segment each: give `segments {len(path)}` or more, or leave the count "
+                    "to the compiler"
+                )
+        return None
+
+    def hints(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Partial assignments, as (columns, values), that lead the solver to a first solution
+        when its own search finds none (`backends.solve`): every routed UAV's regions fixed
+        along its route, stretched over its segments (`route.spread`); then a corridor, where
+        each segment may take only the route's regions it could reach with the spare segments
+        (its other region binaries fixed to 0)."""
+        fixed_cols, fixed_vals, corridor = [], [], []
+        for name, path in self.routes.items():
+            H = self.trajectories[name].H
+            n, _ = H.shape
+            if n < len(path):
+                continue  # the writer's count is too short for this route
+            v = np.zeros(H.shape)
+            v[np.arange(n), route.spread(path, n)] = 1.0
+            fixed_cols.append(H.index.reshape(-1))
+            fixed_vals.append(v.reshape(-1))
+            allowed = np.zeros(H.shape, bool)
+            spare = n - len(path)
+            for i in range(n):
+                allowed[i, path[max(0, i - spare) : min(i, len(path) - 1) + 1]] = True
+            corridor.append(H.index[~allowed])
+        if not corridor:
+            return []
+        off = np.concatenate(corridor)
+        return [
+            (np.concatenate(fixed_cols), np.concatenate(fixed_vals)),
+            (off, np.zeros(off.size)),
+        ]
 
 
 def obstacle_shape(o: ir.Obstacle | ir.GraspObject) -> shapes.ConvexShape:
@@ -101,6 +149,22 @@ def default_segments(agent: ir.UavAgent) -> int:
         for s in ins.sequence:
             n += 3 * s.times if s.kind == "pass" else 5 * s.times
     return n
+
+
+def segment_counts(mission: ir.Mission) -> dict[str, int]:
+    """The segments `lower` gives each UAV: the writer's count, else `default_segments` or, for
+    a UAV with instructions, the length of its route where that is more (which needs the
+    regions, so the mission is lowered)."""
+    uavs = [a for a in mission.agents if isinstance(a, ir.UavAgent)]
+    if all(a.segments or not a.instructions for a in uavs):
+        return {a.name: a.segments or default_segments(a) for a in uavs}
+    try:
+        low = lower(mission)
+    except LoweringError:
+        low = None
+    if low is None or low.infeasible is not None:
+        return {a.name: a.segments or default_segments(a) for a in uavs}
+    return {name: tr.segments for name, tr in low.trajectories.items()}
 
 
 def default_resolution(shape: shapes.ConvexShape) -> float:
@@ -272,6 +336,10 @@ def lower(mission: ir.Mission) -> Lowered:
     pieces = {
         key: tuple(np.flatnonzero(origin == i) for i in idx) for key, idx in style_regions.items()
     }
+    # which regions touch: the graph the UAV routes search (`compiler.route`)
+    touch = None
+    if any(isinstance(a, ir.UavAgent) and a.instructions for a in mission.agents):
+        touch = adjacency(regions)
     region_time = time.perf_counter() - t0
     result = Lowered(
         model,
@@ -288,11 +356,16 @@ def lower(mission: ir.Mission) -> Lowered:
     columns: dict[str, np.ndarray] = {}
     for a in mission.agents:
         if isinstance(a, ir.UavAgent):
-            n = a.segments or default_segments(a)
+            path = None
+            if a.instructions:
+                path = _uav_route(a, regions, touch, pieces, quadrants, classes, fixed)
+            n = a.segments or max(default_segments(a), 0 if path is None else len(path))
             tr = uav.add_trajectory(
                 model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
             )
             result.trajectories[a.name] = tr
+            if path is not None:
+                result.routes[a.name] = np.asarray(path, np.int64)
             columns[f"{a.name}.start"], columns[f"{a.name}.goal"] = tr.start, tr.goal
         elif isinstance(a, ir.ArmAgent | ir.GripperAgent):
             holds = a.name in holding
@@ -459,6 +532,39 @@ def lower(mission: ir.Mission) -> Lowered:
 
     _objective(mission, result, classes, fixed)
     return result
+
+
+def _uav_route(
+    a: ir.UavAgent,
+    regions: list[Region],
+    touch: np.ndarray,
+    pieces: dict,
+    quadrants: dict[str, np.ndarray],
+    classes: _Classes,
+    fixed: dict,
+) -> list[int] | None:
+    """The shortest region route that meets the UAV's instructions (`compiler.route`)."""
+    instructions = []
+    for ins in a.instructions:
+        seq = []
+        for s in ins.sequence:
+            if s.kind == "circle":
+                seq.append(route.CircleStyle(quadrants[s.obstacle], s.times, s.direction))
+            else:
+                main, e0, e1 = (
+                    frozenset(p.tolist()) for p in pieces[(s.kind, s.obstacle, s.side.value)]
+                )
+                seq.append(route.PassStyle(main, (e0, e1), s.times))
+        instructions.append(seq)
+    ends = []
+    for q in ("start", "goal"):
+        p = _value_of(classes, fixed, f"{a.name}.{q}")
+        ends.append(
+            range(len(regions))
+            if p is None
+            else [i for i, r in enumerate(regions) if r.contains(p)]
+        )
+    return route.shortest_route(touch, ends[0], ends[1], instructions)
 
 
 def _lower_biped(

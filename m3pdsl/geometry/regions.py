@@ -248,6 +248,47 @@ def regions_overlap(a: Region, b: Region, margin: float = 1e-7) -> bool:
     return res.status == 0
 
 
+def region_vertices(region: Region) -> np.ndarray:
+    """The vertices of a bounded, full-dimensional region (qhull, from its Chebyshev centre)."""
+    from scipy.spatial import HalfspaceIntersection
+
+    centre, radius = region.chebyshev_center()
+    if not radius > 0:
+        raise ValueError(f"region {region.label} has no interior")
+    hs = HalfspaceIntersection(np.column_stack([region.A, -region.b]), centre)
+    return np.unique(np.round(hs.intersections, 12), axis=0)
+
+
+def adjacency(regions: list[Region], tol: float = 1e-9) -> np.ndarray:
+    """Which regions share a point (touching counts, as in `components`): a symmetric boolean
+    matrix with a true diagonal.
+
+    Separating-axis tests over the regions' own facet normals, from their vertices, decide most
+    pairs at once; in 2D they are exact. A 3D pair no facet normal separates may still be
+    separated by an edge-edge axis, so it gets the exact LP (`regions_overlap`)."""
+    n = len(regions)
+    if n == 0:
+        return np.zeros((0, 0), bool)
+    verts = [region_vertices(r) for r in regions]
+
+    starts = np.r_[0, np.cumsum([len(v) for v in verts])[:-1]]
+    V = np.vstack(verts)
+    apart = np.zeros((n, n), bool)
+    for i, r in enumerate(regions):
+        # the lowest value of each of region i's facet rows over every other region's vertices
+        low = np.minimum.reduceat(r.A @ V.T - r.b[:, None], starts, axis=1)
+        apart[i] = (low > tol).any(axis=0)
+    apart |= apart.T
+    touch = ~apart
+    np.fill_diagonal(touch, True)
+    if regions[0].dim > 2:
+        for i, j in np.argwhere(np.triu(touch, 1)):
+            if not regions_overlap(regions[i], regions[j], margin=-tol):
+                touch[i, j] = touch[j, i] = False
+
+    return touch
+
+
 def components(regions: list[Region]) -> list[int]:
     """Connected components of the graph of regions that share a point (touching counts: a curve
     can pass from one to the other at a common boundary point, as it does between the pieces
@@ -261,9 +302,10 @@ def components(regions: list[Region]) -> list[int]:
             i = comp[i]
         return i
 
+    touch = adjacency(regions)
     for i in range(n):
         for j in range(i + 1, n):
-            if find(i) != find(j) and regions_overlap(regions[i], regions[j], margin=-1e-9):
+            if touch[i, j] and find(i) != find(j):
                 comp[find(i)] = find(j)
     return [find(i) for i in range(n)]
 

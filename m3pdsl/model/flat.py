@@ -7,6 +7,7 @@ The model knows nothing about solvers.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import enum
 import math
@@ -902,6 +903,32 @@ class FlatModel:
                 _readonly(v.copy()),
                 _readonly(v.copy()),
                 b.offset,
+            )
+        m._quantities = {q: m._var_blocks[b.name] for q, b in self._quantities.items()}
+        return m
+
+    def with_columns_fixed(self, cols: np.ndarray, values: np.ndarray) -> FlatModel:
+        """A copy with the given columns' bounds set to ``values`` (kinds kept): a partial
+        assignment, such as a route's region binaries, for a search to complete. Raises
+        ModelError for a value outside a column's bounds."""
+        cols = np.asarray(cols, np.int64).reshape(-1)
+        values = np.asarray(values, float).reshape(-1)
+        if cols.size != values.size:
+            raise ModelError(f"{cols.size} columns but {values.size} values")
+        if cols.size and (cols.min() < 0 or cols.max() >= self._num_vars):
+            raise ModelError(f"a column index is outside the model's {self._num_vars} columns")
+        m = self._derived("partly_fixed")
+        for name, b in self._var_blocks.items():
+            inside = (cols >= b.offset) & (cols < b.offset + b.size)
+            if not inside.any():
+                continue
+            at, v = cols[inside] - b.offset, values[inside]
+            lb, ub = b.lb.reshape(-1).copy(), b.ub.reshape(-1).copy()
+            if np.any(v < lb[at] - 1e-9) or np.any(v > ub[at] + 1e-9):
+                raise ModelError(f"a value fixed in block {name!r} lies outside its bounds")
+            lb[at], ub[at] = v, v
+            m._var_blocks[name] = dataclasses.replace(
+                b, lb=_readonly(lb.reshape(b.lb.shape)), ub=_readonly(ub.reshape(b.ub.shape))
             )
         m._quantities = {q: m._var_blocks[b.name] for q, b in self._quantities.items()}
         return m

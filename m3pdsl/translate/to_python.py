@@ -45,8 +45,8 @@ from m3pdsl.compiler.lower import (
     _couplings,
     _node,
     default_resolution,
-    default_segments,
     obstacle_shape,
+    segment_counts,
 )
 from m3pdsl.geometry.regions import turning_centre
 from m3pdsl.ir import models as ir
@@ -245,6 +245,7 @@ class _Translator:
         self.single = len(self.agents) == 1
         self.uavs = [a for a in self.agents if isinstance(a, ir.UavAgent)]
         self.uav_list = len(self.uavs) >= 2
+        self.segments = segment_counts(mission)  # what the compiler gives, route included
         self.classes, self.fixed = _couplings(mission)
         self.groups = self.classes.groups()
         self.obstacles = {o.name: o for o in mission.obstacles}
@@ -475,7 +476,7 @@ class _Translator:
         out = self._point_constant(n["start_pos"], f"{a.name}.start")
         out += self._point_constant(n["goal_pos"], f"{a.name}.goal")
         if not self.uav_list:
-            out.append(f"{n['num_segments']} = {_int(a.segments or default_segments(a))}")
+            out.append(f"{n['num_segments']} = {_int(self.segments[a.name])}")
         return out
 
     def _chain_setup(self, a, n: dict[str, str]) -> list[str]:
@@ -832,7 +833,7 @@ class _Translator:
         out = _rule(f"UAVs {', '.join(f'`{a.name}`' for a in uavs)}: one trajectory problem")
         out.append(f"num_uavs = {len(uavs)}")
         out += _list_lines(
-            "num_segments_list = ", [_int(a.segments or default_segments(a)) for a in uavs], 0
+            "num_segments_list = ", [_int(self.segments[a.name]) for a in uavs], 0
         )
         starts = [self._value_or_none(a, "start", self.names[a.name]["start_pos"]) for a in uavs]
         goals = [self._value_or_none(a, "goal", self.names[a.name]["goal_pos"]) for a in uavs]

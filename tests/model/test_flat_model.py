@@ -191,6 +191,22 @@ def test_with_integers_fixed_and_relaxed():
     np.testing.assert_array_equal(relaxed.block("k").ub, 7)
 
 
+def test_with_columns_fixed_keeps_kinds_and_other_bounds():
+    m = small_model()
+    b = m.block("b")
+    part = m.with_columns_fixed(b.index[[0, 2]], [1.0, 0.0])
+    assert part.has_integers
+    assert part.block("b").kind is b.kind
+    np.testing.assert_array_equal(part.block("b").lb, [1, 0, 0])
+    np.testing.assert_array_equal(part.block("b").ub, [1, 1, 0])
+    np.testing.assert_array_equal(part.block("x").lb, m.block("x").lb)
+    np.testing.assert_array_equal(m.block("b").ub, [1, 1, 1])  # the original is untouched
+    with pytest.raises(ModelError, match="outside its bounds"):
+        m.with_columns_fixed(b.index[:1], [2.0])
+    with pytest.raises(ModelError, match="outside the model"):
+        m.with_columns_fixed([10], [0.0])
+
+
 def test_quantities_call_log_and_violation():
     m = small_model()
     m.log_call("uav_segments")

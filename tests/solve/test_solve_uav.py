@@ -278,4 +278,5 @@ def test_infeasible_plans_say_why():
     )
     sol = solve_mission(short, time_limit=30)
     assert sol.status is Status.INFEASIBLE
-    assert "give more `segments`" in sol.message
+    # the route the compiler finds says how many
+    assert "`d` has 3 segments" in sol.message and "or more" in sol.message
