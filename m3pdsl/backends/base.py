@@ -11,6 +11,7 @@ from __future__ import annotations
 import enum
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -59,6 +60,11 @@ class RawSolve:
     solve_time_s: float
     wall_time_s: float
     detail: str = ""
+
+
+# SCIP parameters every backend sets: its NLP heuristics' Ipopt reads `scip_ipopt.opt` (MUMPS
+# without METIS, which can abort the process; see that file)
+SCIP_SAFE_PARAMS = {"nlpi/ipopt/optfile": str(Path(__file__).with_name("scip_ipopt.opt"))}
 
 
 def prepare_highs_threads(threads: int | None) -> None:

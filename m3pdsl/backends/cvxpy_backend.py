@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from m3pdsl.backends.base import (
+    SCIP_SAFE_PARAMS,
     Backend,
     Outcome,
     RawSolve,
@@ -210,12 +211,12 @@ def _opts_highs(o: SolveOptions, is_mip: bool) -> dict[str, Any]:
 
 
 def _opts_scip(o: SolveOptions, is_mip: bool) -> dict[str, Any]:
-    p: dict[str, Any] = {}
+    p: dict[str, Any] = dict(SCIP_SAFE_PARAMS)
     if o.time_limit is not None:
         p["limits/time"] = float(o.time_limit)
     if o.gap is not None and is_mip:
         p["limits/gap"] = float(o.gap)
-    return {"scip_params": p} if p else {}
+    return {"scip_params": p}
 
 
 def _opts_gurobi(o: SolveOptions, is_mip: bool) -> dict[str, Any]:

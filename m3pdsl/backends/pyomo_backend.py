@@ -19,6 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from m3pdsl.backends.base import (
+    SCIP_SAFE_PARAMS,
     Backend,
     Outcome,
     RawSolve,
@@ -235,11 +236,14 @@ class PyomoBackend(Backend):
             config["threads"] = int(options.threads)
         if solver == "highs":
             prepare_highs_threads(options.threads)
-        if solver == "scip" and not options.verbose:
-            # scip_direct captures SCIP's output through a pipe that a Python thread drains, but
-            # PySCIPOpt's optimize() keeps the GIL: once SCIP's log fills the pipe, both wait
-            # forever (seen on a 6-segment UAV mission). A silent SCIP writes nothing.
-            config["solver_options"] = {"display/verblevel": 0}
+        if solver == "scip":
+            config["solver_options"] = dict(SCIP_SAFE_PARAMS)
+            if not options.verbose:
+                # scip_direct captures SCIP's output through a pipe that a Python thread
+                # drains, but PySCIPOpt's optimize() keeps the GIL: once SCIP's log fills the
+                # pipe, both wait forever (seen on a 6-segment UAV mission). A silent SCIP
+                # writes nothing.
+                config["solver_options"]["display/verblevel"] = 0
         t_solve = time.perf_counter()
         try:
             with _quiet_pyomo():
