@@ -94,6 +94,8 @@ def _label(name: str, a) -> str:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
     if name == "grpo" and a.grpo_variants:
         label += "; its prompts fresh variants of grpo-split samples, each checked to solve"
+    if name == "grpo" and a.grpo_beta:
+        label += f"; a KL penalty to the SFT model, weight {a.grpo_beta:g}"
     if a.placeholders and name in ("warmup", "sft", "grpo"):
         label += "; the instruction's numbers as placeholder tokens"
     return label
@@ -204,6 +206,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="GRPO sampling's min-p (the paper's 0.1; 0 turns it off): with a confident model "
         "it leaves one candidate token almost everywhere, and a group of one answer has no "
         "advantage to learn from",
+    )
+    p.add_argument(
+        "--grpo-beta",
+        type=float,
+        default=0.0,
+        help="weight of the KL penalty to the SFT model (the paper's 0): above 0 it holds the "
+        "answers GRPO has no reason to change where SFT left them",
     )
     p.add_argument(
         "--grpo-variants",
@@ -362,6 +371,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             max_completion_length=completion_len,
             temperature=a.grpo_temperature,
             min_p=a.grpo_min_p,
+            beta=a.grpo_beta,
             logging_steps=1,
         )
 

@@ -35,7 +35,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from m3pdsl.lm.numbers import uses_placeholders
+from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS, uses_placeholders
 from training.common import (
     LORA_ALPHA,
     LORA_R,
@@ -127,6 +127,41 @@ def grpo_config(
     return GRPOConfig(**kwargs)
 
 
+def mask_rollout_placeholders(model, tokenizer) -> None:
+    """Make `model.generate` (the one TRL's rollouts call, under any PEFT wrapper) never sample
+    a placeholder its prompt lacks, as `LocalModel` does at evaluation: a row whose prompt has
+    `<N0>` .. `<Nk>` may write only those (placeholders are numbered in order of appearance).
+    Without it a rollout can write a placeholder that stands for no number, and that answer
+    cannot be scored for what it means."""
+    import torch
+    from transformers import LogitsProcessor, LogitsProcessorList
+
+    ids = torch.tensor(tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS)))
+
+    class _PromptPlaceholders(LogitsProcessor):
+        def __call__(self, input_ids, scores):
+            present = (input_ids.unsqueeze(-1) == ids.to(input_ids.device)).any(dim=1)
+            # a row may use placeholders 0 .. (highest present); the rest are banned
+            rank = torch.arange(ids.numel(), device=input_ids.device)
+            top = torch.where(present, rank, torch.full_like(rank, -1)).max(dim=1).values
+            banned = rank.unsqueeze(0) > top.unsqueeze(1)
+            cols = ids.to(scores.device)
+            keep = cols < scores.shape[1]
+            mask = torch.zeros_like(scores, dtype=torch.bool)
+            mask[:, cols[keep]] = banned[:, keep]
+            return scores.masked_fill(mask, float("-inf"))
+
+    inner = model.get_base_model() if hasattr(model, "get_base_model") else model
+    generate = inner.generate
+
+    def masked_generate(*args, **kwargs):
+        procs = LogitsProcessorList(kwargs.pop("logits_processor", None) or [])
+        procs.append(_PromptPlaceholders())
+        return generate(*args, logits_processor=procs, **kwargs)
+
+    inner.generate = masked_generate
+
+
 def train_grpo(
     model_dir: str | os.PathLike,
     train_dataset,
@@ -164,6 +199,8 @@ def train_grpo(
         )
     model = load_model(model_dir, trainable_adapter=True)
     absolute_name(model)
+    if uses_placeholders(tok) and not use_vllm:
+        mask_rollout_placeholders(model, tok)
     is_peft = hasattr(model, "peft_config")
     peft_config = lora_config(lora_r, lora_alpha) if lora and not is_peft else None
     args = grpo_config(

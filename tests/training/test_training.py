@@ -427,6 +427,66 @@ def test_a_prompt_only_gets_the_placeholders_it_has(tiny_placeholders):
     assert any(t in known for out in masked for t in out)
 
 
+def test_grpo_rollouts_only_get_the_placeholders_their_prompt_has(tiny_placeholders):
+    """The same mask for TRL's rollouts: `mask_rollout_placeholders` wraps the generate that
+    GRPO calls, under a PEFT wrapper too, reading each row's placeholders from its prompt."""
+    import torch
+    from peft import get_peft_model
+
+    from m3pdsl.evaluate.generators import LocalModel
+    from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS
+    from training.common import lora_config
+    from training.grpo import mask_rollout_placeholders
+
+    lm = LocalModel(tiny_placeholders)
+    tok = lm.tokenizer
+    rows = [
+        lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to (1.5, 0)"}])[0],
+        lm.prompt_ids([{"role": "user", "content": "go to 4"}])[0],
+    ]
+    width = max(map(len, rows))
+    pad = tok.pad_token_id if tok.pad_token_id is not None else 0
+    ids = torch.tensor([[pad] * (width - len(r)) + r for r in rows])
+    attn = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
+    every = tok.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS))
+
+    def sample(model, seed):
+        torch.manual_seed(seed)
+        out = model.generate(
+            input_ids=ids,
+            attention_mask=attn,
+            do_sample=True,
+            temperature=1.5,
+            max_new_tokens=200,
+            pad_token_id=pad,
+        )
+        return out[:, width:].tolist()
+
+    free = [sample(lm.model, seed) for seed in range(3)]
+    assert any(t in every[3:] for out in free for t in out[0])
+    model = get_peft_model(lm.model, lora_config(4, 8))
+    mask_rollout_placeholders(model, tok)
+    masked = [sample(model, seed) for seed in range(3)]
+    assert not any(t in every[3:] for out in masked for t in out[0])
+    assert not any(t in every[1:] for out in masked for t in out[1])
+    # at every step, exactly the prompt's own placeholders keep a chance
+    torch.manual_seed(0)
+    out = model.generate(
+        input_ids=ids,
+        attention_mask=attn,
+        do_sample=True,
+        top_k=0,
+        max_new_tokens=5,
+        pad_token_id=pad,
+        output_scores=True,
+        return_dict_in_generate=True,
+    )
+    for step in out.scores:
+        finite = torch.isfinite(step[:, every])
+        assert finite[0].tolist() == [True] * 3 + [False] * (len(every) - 3)
+        assert finite[1].tolist() == [True] + [False] * (len(every) - 1)
+
+
 def test_rewards_score_placeholder_answers_with_their_numbers(small_bench):
     samples = load_split(small_bench, "eval", families=["footstep", "finger-selection"])
     ds = to_dataset(samples, "dsl", "short", placeholders=True)
