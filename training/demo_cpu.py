@@ -211,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--grpo-beta",
         type=float,
         default=0.0,
-        help="weight of the KL penalty to the SFT model (the paper's 0): above 0 it holds the "
-        "answers GRPO has no reason to change where SFT left them",
+        help="weight of TRL's KL penalty to the SFT model, a frozen copy of its adapter (the "
+        "paper's 0)",
     )
     p.add_argument(
         "--grpo-variants",

@@ -153,7 +153,7 @@ def _search_hints(
     spent = 0.0
     for k, (cols, vals) in enumerate(hints):
         left = time_left(options.time_limit, started, 0.05)
-        share = None if left is None else max(HINT_SHARE * left, 0.05 * options.time_limit)
+        share = PROBE_TIME_S if left is None else max(HINT_SHARE * left, 0.05 * options.time_limit)
         run = _run(
             be,
             model.with_columns_fixed(cols, vals),

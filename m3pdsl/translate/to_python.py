@@ -832,9 +832,7 @@ class _Translator:
         uavs = self.uavs
         out = _rule(f"UAVs {', '.join(f'`{a.name}`' for a in uavs)}: one trajectory problem")
         out.append(f"num_uavs = {len(uavs)}")
-        out += _list_lines(
-            "num_segments_list = ", [_int(self.segments[a.name]) for a in uavs], 0
-        )
+        out += _list_lines("num_segments_list = ", [_int(self.segments[a.name]) for a in uavs], 0)
         starts = [self._value_or_none(a, "start", self.names[a.name]["start_pos"]) for a in uavs]
         goals = [self._value_or_none(a, "goal", self.names[a.name]["goal_pos"]) for a in uavs]
         out += _list_lines("start_list = ", starts, 0)

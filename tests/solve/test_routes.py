@@ -120,3 +120,12 @@ def test_too_few_segments_for_the_route_are_named_in_the_message():
     sol = solve_mission(compile_text(text), time_limit=3)
     assert not sol.status.has_solution
     assert f"give `segments {len(low.routes['uav1'])}` or more" in sol.message
+
+
+def test_the_python_translation_gets_the_compilers_count():
+    from m3pdsl.translate.to_python import mission_to_program
+
+    mission = compile_text(TWO_CIRCLES)
+    n = lower(mission).trajectories["uav1"].segments
+    assert n > default_segments(mission.agents[0])
+    assert f"num_segments = {n}\n" in mission_to_program(mission)
