@@ -450,17 +450,14 @@ def test_grpo_rollouts_only_get_the_placeholders_their_prompt_has(tiny_placehold
     attn = torch.tensor([[0] * (width - len(r)) + [1] * len(r) for r in rows])
     every = tok.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS))
 
-    def sample(model, seed):
+    def generate(model, seed, **kwargs):
         torch.manual_seed(seed)
-        out = model.generate(
-            input_ids=ids,
-            attention_mask=attn,
-            do_sample=True,
-            temperature=1.5,
-            max_new_tokens=200,
-            pad_token_id=pad,
+        return model.generate(
+            input_ids=ids, attention_mask=attn, do_sample=True, pad_token_id=pad, **kwargs
         )
-        return out[:, width:].tolist()
+
+    def sample(model, seed):
+        return generate(model, seed, temperature=1.5, max_new_tokens=200)[:, width:].tolist()
 
     free = [sample(lm.model, seed) for seed in range(3)]
     assert any(t in every[3:] for out in free for t in out[0])
@@ -470,16 +467,8 @@ def test_grpo_rollouts_only_get_the_placeholders_their_prompt_has(tiny_placehold
     assert not any(t in every[3:] for out in masked for t in out[0])
     assert not any(t in every[1:] for out in masked for t in out[1])
     # at every step, exactly the prompt's own placeholders keep a chance
-    torch.manual_seed(0)
-    out = model.generate(
-        input_ids=ids,
-        attention_mask=attn,
-        do_sample=True,
-        top_k=0,
-        max_new_tokens=5,
-        pad_token_id=pad,
-        output_scores=True,
-        return_dict_in_generate=True,
+    out = generate(
+        model, 0, top_k=0, max_new_tokens=5, output_scores=True, return_dict_in_generate=True
     )
     for step in out.scores:
         finite = torch.isfinite(step[:, every])
