@@ -124,8 +124,8 @@ def solve_mission(
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
     if result.status is Status.INFEASIBLE:
         out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"
-    elif result.x is None and lowered.route_advice() is not None:
-        out.message = f"{result.message}; {lowered.route_advice()}"
+    elif result.x is None and (advice := lowered.route_advice()) is not None:
+        out.message = f"{result.message}; {advice}"
     if result.x is None:
         return out
     out.paths = {n: result.value(tr.C) for n, tr in lowered.trajectories.items()}

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MAX_STATES = 200_000  # give up (no route) beyond this many search states
+FORBIDDEN = object()  # what `event` returns for a move the MIP's rows forbid
 
 
 @dataclass(frozen=True)
@@ -40,10 +41,10 @@ class CircleStyle:
         return 0
 
     def event(self, r: int, s: int):
-        """The quarter turn of a move from region r to s: +1, -1, 0, or None (a jump to the
-        opposite quadrant, which `add_circle` forbids)."""
+        """The quarter turn of a move from region r to s (+1 or -1), None within a quadrant, or
+        FORBIDDEN for a jump to the opposite quadrant (which `add_circle` forbids)."""
         d = int(self.quadrant[s] - self.quadrant[r]) % 4
-        return (0, 1, None, -1)[d]
+        return (None, 1, FORBIDDEN, -1)[d]
 
     def step(self, state, turn):
         u = state + turn
@@ -68,12 +69,13 @@ class PassStyle:
         return (0, 0, 0, 0)  # entries from end 0, from end 1, exits to end 0, to end 1
 
     def event(self, r: int, s: int):
+        """Which count a move from region r to s adds to (an index into the state), or None."""
         e0, e1 = self.ends
         if s in self.main and r not in self.main:
-            return 0 if r in e0 else 1 if r in e1 else -1
+            return 0 if r in e0 else 1 if r in e1 else None
         if r in self.main and s not in self.main:
-            return 2 if s in e0 else 3 if s in e1 else -1
-        return -1
+            return 2 if s in e0 else 3 if s in e1 else None
+        return None
 
     def step(self, state, k):
         counts = list(state)
@@ -88,16 +90,6 @@ class PassStyle:
 
 
 Style = CircleStyle | PassStyle
-
-
-def _events(style: Style, r: int, s: int):
-    """(is an event, argument for `step`) of the move r -> s, or None if the move is forbidden."""
-    e = style.event(r, s)
-    if isinstance(style, CircleStyle):
-        if e is None:
-            return None
-        return (e != 0, e)
-    return (e >= 0, e)
 
 
 def shortest_route(
@@ -125,11 +117,11 @@ def shortest_route(
         for (phase, state), seq in zip(progress, instructions, strict=True):
             hits = []
             for k, style in enumerate(seq):
-                ev = _events(style, r, s)
-                if ev is None:
+                ev = style.event(r, s)
+                if ev is FORBIDDEN:
                     return None
-                if ev[0]:
-                    hits.append((k, ev[1]))
+                if ev is not None:
+                    hits.append((k, ev))
             if not hits:
                 out.append((phase, state))
                 continue

@@ -283,7 +283,6 @@ def adjacency(regions: list[Region], tol: float = 1e-9) -> np.ndarray:
     if n == 0:
         return np.zeros((0, 0), bool)
     verts = [region_vertices(r) for r in regions]
-
     starts = np.r_[0, np.cumsum([len(v) for v in verts])[:-1]]
     V = np.vstack(verts)
     apart = np.zeros((n, n), bool)
@@ -298,7 +297,6 @@ def adjacency(regions: list[Region], tol: float = 1e-9) -> np.ndarray:
         for i, j in np.argwhere(np.triu(touch, 1)):
             if not regions_overlap(regions[i], regions[j], margin=-tol):
                 touch[i, j] = touch[j, i] = False
-
     return touch
 
 
@@ -306,21 +304,12 @@ def components(regions: list[Region]) -> list[int]:
     """Connected components of the graph of regions that share a point (touching counts: a curve
     can pass from one to the other at a common boundary point, as it does between the pieces
     `split_quadrants` cuts): the component index of every region."""
-    n = len(regions)
-    comp = list(range(n))
+    from scipy.sparse.csgraph import connected_components
 
-    def find(i: int) -> int:
-        while comp[i] != i:
-            comp[i] = comp[comp[i]]
-            i = comp[i]
-        return i
-
-    touch = adjacency(regions)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if touch[i, j] and find(i) != find(j):
-                comp[find(i)] = find(j)
-    return [find(i) for i in range(n)]
+    if not regions:
+        return []
+    _, labels = connected_components(adjacency(regions), directed=False)
+    return labels.tolist()
 
 
 def turning_centre(obstacle: ConvexShape) -> np.ndarray:
