@@ -127,6 +127,7 @@ def checked_variants(
     own right, for prompts that are scored (GRPO): its `ir` and `environment` are the variant
     mission's, and it is kept only where its reference answer still scores correct against
     them (`m3pdsl.lm.pool.score_many` with `time_limit`), so that its expected status holds.
+    Its id is the sample's with `#aug1@{seed}`.
     A variant that no longer checks or whose reference no longer solves is dropped; its
     `metrics` (the reference's path length, for the length ratio) are not recomputed and are
     left out."""
@@ -139,7 +140,17 @@ def checked_variants(
         ir = ir if ir is not None else _compiled(v["mission"])
         if ir is None:
             continue
-        cands.append(dict(v, ir=ir.model_dump_json(), environment=environment(ir), metrics={}))
+        # the id carries the seed: variants of several seeds can share a prompts file, and
+        # the rewards' cache is keyed by id
+        cands.append(
+            dict(
+                v,
+                id=f"{v['id']}@{seed}",
+                ir=ir.model_dump_json(),
+                environment=environment(ir),
+                metrics={},
+            )
+        )
     if not cands:
         return []
     scores = score_many(

@@ -84,6 +84,13 @@ AUGMENTED_WARMUP = (
 )
 
 
+_FILTERED = {
+    "reward": "score differently",
+    "correct": "are right and wrong",
+    "greedy": "hold a right one where the greedy answer is wrong",
+}
+
+
 def _label(name: str, a) -> str:
     label = STAGE_LABELS[name]
     if name == "warmup" and a.augment:
@@ -92,8 +99,18 @@ def _label(name: str, a) -> str:
             label += ", each variant's instruction written anew (other phrasings and order)"
     if name == "warmup" and a.copy_share:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
-    if name == "grpo" and a.grpo_variants:
+    if name == "grpo" and a.grpo_prompts:
+        label += f"; its prompts read from {a.grpo_prompts}"
+    elif name == "grpo" and a.grpo_variants:
         label += "; its prompts fresh variants of grpo-split samples, each checked to solve"
+    if name == "grpo" and a.grpo_filter:
+        label += (
+            f"; only prompts whose {a.grpo_filter} sampled answers {_FILTERED[a.grpo_filter_by]}"
+        )
+    if name == "grpo" and a.grpo_entropy_quantile < 1:
+        label += f"; the loss on the {a.grpo_entropy_quantile:.0%} most uncertain tokens"
+    if name == "grpo" and a.grpo_iterations > 1:
+        label += f"; {a.grpo_iterations} optimizer steps on each batch of rollouts"
     if name == "grpo" and a.grpo_beta:
         label += f"; a KL penalty to the SFT model, weight {a.grpo_beta:g}"
     if a.placeholders and name in ("warmup", "sft", "grpo"):
@@ -223,6 +240,50 @@ def build_parser() -> argparse.ArgumentParser:
         "where its reference still solves), not the samples the warm-up learned by heart "
         "(default: off)",
     )
+    p.add_argument(
+        "--grpo-filter",
+        type=int,
+        default=0,
+        metavar="K",
+        help="before GRPO, sample K answers to each candidate prompt with the rollout settings "
+        "and keep the prompts whose answers score differently (training.grpo."
+        "informative_prompts): a group of equal rewards has no advantage (default 0: off)",
+    )
+    p.add_argument(
+        "--grpo-prompts",
+        default=None,
+        metavar="JSONL",
+        help="GRPO prompts from this file, one sample a line (an earlier run's grpo/prompts."
+        "jsonl), instead of making variants (--grpo-variants); --grpo-filter still filters them",
+    )
+    p.add_argument(
+        "--grpo-filter-by",
+        default="reward",
+        choices=("reward", "correct", "greedy"),
+        help="what must differ among the K answers: the total reward (every group with an "
+        "advantage), correctness (some right, some wrong), or greedy (the greedy answer is "
+        "wrong and a sampled one right)",
+    )
+    p.add_argument(
+        "--grpo-accumulation",
+        type=int,
+        default=1,
+        help="GRPO gradient accumulation: groups of --grpo-batch completions an optimizer step",
+    )
+    p.add_argument(
+        "--grpo-iterations",
+        type=int,
+        default=1,
+        help="TRL's num_iterations (the algorithm's mu): optimizer steps on each batch of "
+        "rollouts, the clipped ratio keeping them near the policy that sampled",
+    )
+    p.add_argument(
+        "--grpo-entropy-quantile",
+        type=float,
+        default=1.0,
+        help="TRL's top_entropy_quantile: only this share of each batch's tokens, the most "
+        "uncertain, carry the policy loss (1: all)",
+    )
     p.add_argument("--reward-time-limit", type=float, default=3.0)
     p.add_argument("--reward-timeout", type=float, default=20.0)
     p.add_argument("--eval-time-limit", type=float, default=30.0)
@@ -338,13 +399,20 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
 
     def grpo_stage(path: Path) -> dict:
         prompts = select(train, families=a.grpo_families) if a.grpo_families else train
-        if a.grpo_variants:
+        # the prompts the steps consume
+        steps_need = -(-a.grpo_steps * a.grpo_batch * a.grpo_accumulation // a.num_generations)
+        filtered: dict[str, Any] | None = None
+        if a.grpo_prompts:
+            with open(a.grpo_prompts) as fh:
+                prompts = [json.loads(line) for line in fh if line.strip()]
+            _log(f"{fmt}: {len(prompts)} prompts from {a.grpo_prompts}")
+        elif a.grpo_variants:
             import random
 
             from training.augment import checked_variants
 
-            # what the steps consume (a quarter more: some variants no longer solve)
-            need = -(-a.grpo_steps * a.grpo_batch * 5 // (4 * a.num_generations))
+            # a quarter more (some variants no longer solve); every sample when filtering
+            need = len(prompts) if a.grpo_filter else -(-steps_need * 5 // 4)
             picked = random.Random(0).sample(prompts, min(len(prompts), need))
             prompts = checked_variants(
                 picked,
@@ -356,7 +424,48 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 timeout=a.reward_timeout,
             )
             _log(f"{fmt}: {len(prompts)} of {len(picked)} fresh variants still solve: the prompts")
-        return train_grpo(
+        if a.grpo_filter:
+            import random
+
+            from training.grpo import informative_prompts
+
+            candidates = random.Random(1).sample(prompts, len(prompts))
+            prompts, filtered = informative_prompts(
+                ckpt("sft"),
+                candidates,
+                fmt,
+                answers=a.grpo_filter,
+                want=steps_need,
+                temperature=a.grpo_temperature,
+                top_p=0.95,
+                top_k=50,
+                min_p=a.grpo_min_p or None,
+                max_new_tokens=completion_len,
+                batch_size=a.eval_batch,
+                workers=a.workers,
+                time_limit=a.reward_time_limit,
+                timeout=a.reward_timeout,
+                by=a.grpo_filter_by,
+            )
+            what = _FILTERED[a.grpo_filter_by]
+            _log(
+                f"{fmt}: {filtered['kept']} of {filtered['candidates']} prompts have answers that "
+                f"{what} ({filtered['all_right']} all right, {filtered['all_wrong']} all wrong"
+                + (
+                    f", {filtered['greedy_right']} greedy answers right, not sampled"
+                    if "greedy_right" in filtered
+                    else ""
+                )
+                + f"): the prompts; by family {filtered['families']}"
+            )
+            if not prompts:
+                raise SystemExit(f"{fmt}: no prompt has answers that {what}: no GRPO to run")
+        # the prompts GRPO sees (variants are made here, not in the bench), one sample a line:
+        # `--grpo-prompts` reads them back
+        path.mkdir(parents=True, exist_ok=True)
+        with open(path / "prompts.jsonl", "w") as fh:
+            fh.writelines(json.dumps(s, separators=(",", ":")) + "\n" for s in prompts)
+        info = train_grpo(
             ckpt("sft"),
             to_dataset(prompts, fmt, "short", with_target=False, placeholders=a.placeholders),
             path,
@@ -372,8 +481,15 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             temperature=a.grpo_temperature,
             min_p=a.grpo_min_p,
             beta=a.grpo_beta,
+            gradient_accumulation_steps=a.grpo_accumulation,
+            top_entropy_quantile=a.grpo_entropy_quantile,
+            num_iterations=a.grpo_iterations,
             logging_steps=1,
         )
+        if filtered is not None:
+            info["filter"] = {"answers": a.grpo_filter, "by": a.grpo_filter_by, **filtered}
+        info["prompts_file"] = str(path / "prompts.jsonl")
+        return info
 
     def eval_stage(model_name: str):
         def go(path: Path) -> dict:

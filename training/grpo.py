@@ -51,7 +51,7 @@ from training.common import (
     write_info,
     writes_placeholders,
 )
-from training.rewards import PAPER_REWARD_WEIGHTS, RewardScorer
+from training.rewards import PAPER_REWARD_WEIGHTS, RewardScorer, total_reward
 
 PAPER_GRPO: dict[str, Any] = {
     "max_steps": 800,
@@ -160,6 +160,132 @@ def mask_rollout_placeholders(model, tokenizer) -> None:
         return generate(*args, logits_processor=procs, **kwargs)
 
     inner.generate = masked_generate
+
+
+FILTERS = ("reward", "correct", "greedy")
+
+
+def group_differs(
+    scores: Sequence[dict], by: str = "reward", weights: Sequence[float] = PAPER_REWARD_WEIGHTS
+) -> bool:
+    """Whether a group of answers' scores gives GRPO an advantage to learn from: their total
+    rewards differ (`by="reward"`), or some are right and some wrong (`by="correct"`, and
+    `"greedy"`, whose group holds the greedy answer beside the sampled ones)."""
+    if by in ("correct", "greedy"):
+        return len({bool(sc["correct"]) for sc in scores}) > 1
+    if by == "reward":
+        return len({round(total_reward(sc, weights), 9) for sc in scores}) > 1
+    raise ValueError(f"by must be one of {', '.join(FILTERS)}, got {by!r}")
+
+
+def informative_prompts(
+    model_dir: str | os.PathLike,
+    samples: Sequence[dict],
+    fmt: str = "dsl",
+    *,
+    answers: int = 4,
+    want: int | None = None,
+    temperature: float = PAPER_GRPO["temperature"],
+    top_p: float = PAPER_GRPO["top_p"],
+    top_k: int = PAPER_GRPO["top_k"],
+    min_p: float | None = PAPER_GRPO["min_p"],
+    max_new_tokens: int = PAPER_GRPO["max_completion_length"],
+    style: str = "short",
+    batch_size: int = 16,
+    seed: int = 0,
+    scorer: RewardScorer | None = None,
+    workers: int = 2,
+    time_limit: float = REWARD_TIME_LIMIT,
+    timeout: float = REWARD_TIMEOUT,
+    weights: Sequence[float] = PAPER_REWARD_WEIGHTS,
+    by: str = "reward",
+    progress: bool = True,
+) -> tuple[list[dict], dict]:
+    """The samples on which GRPO has something to learn, and what the search saw.
+
+    GRPO's advantage is the reward's deviation from its group's mean, so a prompt whose sampled
+    answers all score the same (all right, or all wrong the same way) gives no gradient; with a
+    confident SFT model that is most prompts. This samples `answers` answers to each sample
+    with the rollout's settings (temperature, top-p, top-k, min-p; the placeholder mask as in
+    the rollouts), scores them with the four rewards and keeps a sample where
+    - `by="reward"`: the total rewards differ (every group with an advantage);
+    - `by="correct"`: some answers are right and some wrong (a pass rate strictly between 0
+      and 1, what DAPO's dynamic sampling keeps online);
+    - `by="greedy"`: the greedy answer is wrong and a sampled one is right. A sampled group of
+      a prompt the greedy answer gets right mostly teaches the policy to avoid its own sampling
+      accidents, which leaves the greedy answer as it was; these are the prompts where the
+      advantage points away from the greedy answer. Prompts whose greedy answer is right are
+      not sampled.
+    It stops once `want` are kept. The stats count the candidates tried, those kept, those
+    whose sampled answers are all right and all wrong, those whose greedy answer is right
+    (`by="greedy"`), and the kept ones per family."""
+    from m3pdsl.evaluate.generators import LocalModel
+    from training.data import prompt_messages
+
+    if answers < 2 and by != "greedy":
+        raise ValueError(f"answers must be at least 2 to see a difference, got {answers}")
+    group_differs([], by)  # an unknown `by` fails before the model loads
+    lm = LocalModel(model_dir)
+    own = scorer is None
+    scorer = scorer or RewardScorer(fmt, workers=workers, time_limit=time_limit, timeout=timeout)
+    per_batch = max(1, batch_size // answers)
+    kept: list[dict] = []
+    stats: dict[str, Any] = {"candidates": 0, "kept": 0, "all_right": 0, "all_wrong": 0}
+    if by == "greedy":
+        stats["greedy_right"] = 0
+    families: dict[str, int] = {}
+
+    def answer(chunk, encoded, n, temp, seed_):
+        ids = [p for p, _ in encoded for _ in range(n)]
+        tables = [t for _, t in encoded for _ in range(n)]
+        outs = lm.generate_batch(ids, max_new_tokens, temp, top_p, seed_, tables, top_k, min_p)
+        texts = [lm.decode(o, t) for (o, _), t in zip(outs, tables, strict=True)]
+        return scorer.score([s for s in chunk for _ in range(n)], texts)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=want or len(samples), desc="informative prompts", unit="prompt")
+    try:
+        for start in range(0, len(samples), per_batch):
+            if want is not None and len(kept) >= want:
+                break
+            chunk = list(samples[start : start + per_batch])
+            encoded = [lm.prompt_ids(prompt_messages(s, fmt, style)) for s in chunk]
+            stats["candidates"] += len(chunk)
+            first: list[list[dict]] = [[] for _ in chunk]
+            if by == "greedy":
+                greedy = answer(chunk, encoded, 1, 0.0, None)
+                stats["greedy_right"] += sum(bool(sc["correct"]) for sc in greedy)
+                first = [[sc] for sc in greedy]
+                todo = [i for i, sc in enumerate(greedy) if not sc["correct"]]
+            else:
+                todo = list(range(len(chunk)))
+            if todo:
+                sub = [chunk[i] for i in todo]
+                scores = answer(sub, [encoded[i] for i in todo], answers, temperature, seed + start)
+                for j, i in enumerate(todo):
+                    group = scores[j * answers : (j + 1) * answers]
+                    right = [bool(sc["correct"]) for sc in group]
+                    stats["all_right"] += all(right)
+                    stats["all_wrong"] += not any(right)
+                    if group_differs(first[i] + group, by, weights):
+                        kept.append(chunk[i])
+                        family = chunk[i]["family"]
+                        families[family] = families.get(family, 0) + 1
+                        if bar is not None and want is not None:
+                            bar.update(1)
+            if bar is not None and want is None:
+                bar.update(len(chunk))
+    finally:
+        if bar is not None:
+            bar.close()
+        if own:
+            scorer.close()
+    stats["kept"] = len(kept)
+    stats["families"] = dict(sorted(families.items()))
+    return kept, stats
 
 
 def train_grpo(

@@ -279,11 +279,14 @@ class LocalModel:
         top_p: float = 1.0,
         seed: int | None = 0,
         tables: list[list[str]] | None = None,
+        top_k: int = 0,
+        min_p: float | None = None,
     ) -> list[tuple[list[int], str]]:
         """(completion ids, finish reason) per prompt; left padding, stops at EOS. For a model
         that writes number placeholders, `tables` (each prompt's, from `prompt_ids`) keeps a
         prompt's answer to the placeholders its prompt has: one the prompt lacks stands for no
-        number, so it is never sampled (as a grammar masks what cannot parse)."""
+        number, so it is never sampled (as a grammar masks what cannot parse). `top_k` (0: off)
+        and `min_p` (None: off) filter sampling as in transformers' `generate`."""
         import torch
 
         pad = self.tokenizer.pad_token_id
@@ -295,7 +298,9 @@ class LocalModel:
             mask[i, width - len(p) :] = 1
         kwargs: dict[str, Any] = {"do_sample": temperature > 0}
         if temperature > 0:
-            kwargs.update(temperature=temperature, top_p=top_p, top_k=0)
+            kwargs.update(temperature=temperature, top_p=top_p, top_k=top_k)
+            if min_p:
+                kwargs["min_p"] = min_p
         else:
             kwargs.update(temperature=None, top_p=None, top_k=None)
         if seed is not None:

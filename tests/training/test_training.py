@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 
@@ -113,6 +114,71 @@ def test_partial_and_zero_rewards(small_bench):
     assert scores[1]["format"] and not scores[1]["exec"] and scores[1]["api"] == 0.0
     assert total_reward(scores[2]) == 0.0
     assert completion_text("plain") == "plain" and completion_text(_conv("x")) == "x"
+
+
+def test_a_group_has_an_advantage_where_its_answers_score_differently(small_bench):
+    """`group_differs` on real scores: equal rewards give GRPO nothing; a missing schema
+    differs in reward but not in correctness; a broken mission differs in both."""
+    from training.grpo import group_differs
+
+    s = next(x for x in load_split(small_bench, "eval") if x["expected_status"] == "solved")
+    ref = target(s, "dsl")
+    no_schema = ref.replace("<think>", "").replace("</think>", "")
+    broken = ref.replace("</code>", "\nagent oops\n</code>")
+    with RewardScorer("dsl", workers=1, time_limit=20) as scorer:
+        right, unformatted, wrong, empty = scorer.score([s] * 4, [ref, no_schema, broken, "no"])
+    assert not group_differs([right, right]) and not group_differs([right, right], "correct")
+    assert group_differs([right, unformatted]) and not group_differs(
+        [right, unformatted], "correct"
+    )
+    assert group_differs([right, wrong]) and group_differs([right, wrong], "correct")
+    assert group_differs([wrong, empty]) and not group_differs([wrong, empty], "correct")
+    assert group_differs([wrong, right], "greedy") and not group_differs([wrong, empty], "greedy")
+    with pytest.raises(ValueError, match="must be one of"):
+        group_differs([right], "loss")
+
+
+def test_informative_prompts_samples_each_prompt_and_drops_groups_of_equal_rewards(
+    tiny, small_bench
+):
+    """A random model's answers all score 0: every group is all wrong with equal rewards, so
+    nothing is kept, and each candidate is counted once."""
+    from training.grpo import informative_prompts
+
+    samples = load_split(small_bench, "grpo")[:3]
+    kept, stats = informative_prompts(
+        tiny,
+        samples,
+        "dsl",
+        answers=2,
+        temperature=1.0,
+        max_new_tokens=16,
+        workers=1,
+        time_limit=5,
+        timeout=20,
+        batch_size=4,
+        progress=False,
+    )
+    assert kept == []
+    assert stats == {"candidates": 3, "kept": 0, "all_right": 0, "all_wrong": 3, "families": {}}
+    # by greedy: each greedy answer is wrong, so each prompt is sampled, and none is right
+    kept, stats = informative_prompts(
+        tiny,
+        samples,
+        "dsl",
+        answers=2,
+        temperature=1.0,
+        max_new_tokens=16,
+        workers=1,
+        time_limit=5,
+        timeout=20,
+        batch_size=4,
+        by="greedy",
+        progress=False,
+    )
+    assert kept == [] and stats["greedy_right"] == 0 and stats["all_wrong"] == 3
+    with pytest.raises(ValueError, match="at least 2"):
+        informative_prompts(tiny, samples, "dsl", answers=1)
 
 
 HOSTILE = {
@@ -336,7 +402,7 @@ def test_checked_variants_are_scored_against_their_own_geometry(small_bench):
     by_id = {s["id"]: s for s in base}
     moved = 0
     for v in kept:
-        original = by_id[v["id"].removesuffix("#aug1")]
+        original = by_id[v["id"].removesuffix("#aug1@3")]
         mission = compile_text(v["mission"], "variant.m3p")
         assert v["ir"] == mission.model_dump_json()
         assert v["environment"] == environment(mission)
@@ -522,6 +588,17 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     assert json.loads((out / "dsl" / "eval_grpo.json").read_text())["records"]
     grpo = json.loads((out / "dsl" / "grpo" / "training_info.json").read_text())
     assert grpo["config"]["min_p"] == 0.0 and "fresh variants" in grpo["label"]
+    # the prompts GRPO saw are kept, and a rerun can read them instead of making new variants
+    saved = out / "dsl" / "grpo" / "prompts.jsonl"
+    lines = saved.read_text().splitlines()
+    assert len(lines) == grpo["samples"] and all(json.loads(x)["ir"] for x in lines)
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    rerun_args = [*args, "--out", str(again), "--stages", "grpo", "--force"]
+    assert main([*rerun_args, "--grpo-prompts", str(saved)]) == 0
+    rerun = json.loads((again / "dsl" / "grpo" / "training_info.json").read_text())
+    assert rerun["samples"] == grpo["samples"] and rerun["steps"] == 1
+    assert (again / "dsl" / "grpo" / "prompts.jsonl").read_text().splitlines() == lines
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
