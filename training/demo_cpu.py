@@ -20,7 +20,9 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
   solver time limit. `--grpo-variants` takes fresh variants of those samples as prompts
   instead (`training.augment.checked_variants`: each with its own geometry, kept where its
   reference still solves), and `--grpo-min-p 0 --grpo-temperature 1.2 --num-generations 8`
-  give the groups answers that differ; see training/README.md for what that measured.
+  give the groups answers that differ; `--grpo-filter K` keeps only the prompts whose K sampled
+  answers score differently (`--grpo-filter-by`), and `--grpo-prompts` reads the prompts an
+  earlier run wrote (`grpo/prompts.jsonl`); see training/README.md for what that measured.
 - evaluation "after GRPO".
 
 The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
@@ -288,6 +290,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reward-timeout", type=float, default=20.0)
     p.add_argument("--eval-time-limit", type=float, default=30.0)
     p.add_argument("--eval-temperature", type=float, default=0.0)
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=0,
+        help="sampling seed of the evaluation (with --eval-temperature above 0; the paper "
+        "reports the mean of three runs at temperature 0.6)",
+    )
     p.add_argument("--eval-batch", type=int, default=16)
     p.add_argument("--workers", type=int, default=2, help="reward and evaluation pool workers")
     p.add_argument(
@@ -436,9 +445,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 fmt,
                 answers=a.grpo_filter,
                 want=steps_need,
-                temperature=a.grpo_temperature,
-                top_p=0.95,
-                top_k=50,
+                temperature=a.grpo_temperature,  # top-p and top-k: the paper's, as TRL's
                 min_p=a.grpo_min_p or None,
                 max_new_tokens=completion_len,
                 batch_size=a.eval_batch,
@@ -500,6 +507,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 top_p=0.95 if a.eval_temperature > 0 else 1.0,
                 retries=1 if a.eval_temperature > 0 else 0,  # greedy: a retry repeats itself
                 batch_size=a.eval_batch,
+                seed=a.eval_seed,
             )
             res = evaluate(
                 evals,
