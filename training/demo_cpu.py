@@ -597,6 +597,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         a.reword = False  # it rewrites the variants' instructions: no variants, nothing to do
     if a.placeholders and a.copy_share:
         parser.error("--copy-share exercises copy literal numbers: add --no-placeholders")
+    if a.grpo_prompts and not Path(a.grpo_prompts).is_file():
+        parser.error(f"--grpo-prompts {a.grpo_prompts}: no such file (a run's grpo/prompts.jsonl)")
+    if a.grpo_filter == 1 and a.grpo_filter_by != "greedy":
+        parser.error("--grpo-filter 1 sees no difference among one answer: give 2 or more")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -599,6 +599,8 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     rerun = json.loads((again / "dsl" / "grpo" / "training_info.json").read_text())
     assert rerun["samples"] == grpo["samples"] and rerun["steps"] == 1
     assert (again / "dsl" / "grpo" / "prompts.jsonl").read_text().splitlines() == lines
+    with pytest.raises(SystemExit):
+        main([*rerun_args, "--grpo-prompts", str(tmp_path / "missing.jsonl")])
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
