@@ -407,6 +407,8 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
         )
 
     def grpo_stage(path: Path) -> dict:
+        import random
+
         prompts = select(train, families=a.grpo_families) if a.grpo_families else train
         # the prompts the steps consume
         steps_need = -(-a.grpo_steps * a.grpo_batch * a.grpo_accumulation // a.num_generations)
@@ -416,8 +418,6 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 prompts = [json.loads(line) for line in fh if line.strip()]
             _log(f"{fmt}: {len(prompts)} prompts from {a.grpo_prompts}")
         elif a.grpo_variants:
-            import random
-
             from training.augment import checked_variants
 
             # a quarter more (some variants no longer solve); every sample when filtering
@@ -434,8 +434,6 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             )
             _log(f"{fmt}: {len(prompts)} of {len(picked)} fresh variants still solve: the prompts")
         if a.grpo_filter:
-            import random
-
             from training.grpo import informative_prompts
 
             candidates = random.Random(1).sample(prompts, len(prompts))

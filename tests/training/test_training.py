@@ -146,37 +146,18 @@ def test_informative_prompts_samples_each_prompt_and_drops_groups_of_equal_rewar
     from training.grpo import informative_prompts
 
     samples = load_split(small_bench, "grpo")[:3]
-    kept, stats = informative_prompts(
-        tiny,
-        samples,
-        "dsl",
-        answers=2,
-        temperature=1.0,
-        max_new_tokens=16,
-        workers=1,
-        time_limit=5,
-        timeout=20,
-        batch_size=4,
-        progress=False,
-    )
-    assert kept == []
-    assert stats == {"candidates": 3, "kept": 0, "all_right": 0, "all_wrong": 3, "families": {}}
-    # by greedy: each greedy answer is wrong, so each prompt is sampled, and none is right
-    kept, stats = informative_prompts(
-        tiny,
-        samples,
-        "dsl",
-        answers=2,
-        temperature=1.0,
-        max_new_tokens=16,
-        workers=1,
-        time_limit=5,
-        timeout=20,
-        batch_size=4,
-        by="greedy",
-        progress=False,
-    )
-    assert kept == [] and stats["greedy_right"] == 0 and stats["all_wrong"] == 3
+    kwargs = {"answers": 2, "temperature": 1.0, "max_new_tokens": 16, "batch_size": 4}
+    with RewardScorer("dsl", workers=1, time_limit=5, timeout=20) as scorer:
+        kept, stats = informative_prompts(
+            tiny, samples, "dsl", scorer=scorer, progress=False, **kwargs
+        )
+        assert kept == []
+        assert stats == {"candidates": 3, "kept": 0, "all_right": 0, "all_wrong": 3, "families": {}}
+        # by greedy: each greedy answer is wrong, so each prompt is sampled, and none is right
+        kept, stats = informative_prompts(
+            tiny, samples, "dsl", scorer=scorer, by="greedy", progress=False, **kwargs
+        )
+        assert kept == [] and stats["greedy_right"] == 0 and stats["all_wrong"] == 3
     with pytest.raises(ValueError, match="at least 2"):
         informative_prompts(tiny, samples, "dsl", answers=1)
 
