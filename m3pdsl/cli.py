@@ -374,7 +374,7 @@ def cmd_eval(args) -> int:
 
     from m3pdsl.bench.oracle import load_samples
     from m3pdsl.evaluate.generators import GeneratorError, make_generator
-    from m3pdsl.evaluate.harness import evaluate
+    from m3pdsl.evaluate.harness import evaluate, evaluate_runs
     from m3pdsl.evaluate.report import markdown, write_report
 
     if not Path(args.bench).is_dir():
@@ -391,6 +391,12 @@ def cmd_eval(args) -> int:
         samples = [s for s in samples if s["family"] in wanted]
     if not samples:
         raise _Usage(f"no samples in {args.bench} split {args.split}")
+    if args.runs < 1:
+        raise _Usage(f"--runs {args.runs}: give 1 or more")
+    if args.runs > 1 and args.temperature <= 0:
+        raise _Usage(
+            "--runs above 1 needs --temperature above 0: greedy runs give the same answers"
+        )
     api_key = None
     if args.api_key_env:
         api_key = os.environ.get(args.api_key_env)
@@ -410,10 +416,7 @@ def cmd_eval(args) -> int:
             batch_size=args.batch_size,
             concurrency=args.concurrency,
         )
-        result = evaluate(
-            samples,
-            generator,
-            args.format,
+        kw = dict(
             workers=args.workers,
             time_limit=args.time_limit,
             timeout=args.timeout,
@@ -422,13 +425,18 @@ def cmd_eval(args) -> int:
             examples=examples,
             environment=not args.no_environment,
         )
+        if args.runs == 1:
+            result = evaluate(samples, generator, args.format, **kw).to_json()
+        else:
+            seeds = range(args.seed, args.seed + args.runs)
+            result = evaluate_runs(samples, generator, seeds, args.format, **kw)
     except (GeneratorError, ValueError) as err:
         raise _Usage(str(err)) from None
-    result.config["bench"] = str(args.bench)
-    result.config["split"] = args.split
+    result["config"]["bench"] = str(args.bench)
+    result["config"]["split"] = args.split
     paths = write_report(result, args.out)
     if args.json:
-        print(json.dumps(result.metrics, indent=2, default=str))
+        print(json.dumps(result["metrics"], indent=2, default=str))
     else:
         print(markdown(result), end="")
         print(f"written: {paths['json']}, {paths['markdown']}, {paths['chart']}")
@@ -583,6 +591,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperature", type=float, default=0.0, help="0: greedy (default)")
     p.add_argument("--top-p", type=float, default=1.0, help="nucleus sampling")
     p.add_argument("--seed", type=int, default=0, help="sampling seed")
+    p.add_argument(
+        "--runs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="with --temperature above 0: N runs (seeds --seed, +1, ...), each figure their "
+        "mean with its standard deviation, as the paper reports (it uses 3 at 0.6)",
+    )
     p.add_argument("--batch-size", type=int, metavar="N", help="answers generated at a time")
     p.add_argument("--concurrency", type=int, default=4, help="parallel requests to an endpoint")
     p.add_argument("--out", default="eval_results", metavar="DIR", help="output folder")

@@ -115,6 +115,10 @@ def _label(name: str, a) -> str:
         label += f"; {a.grpo_iterations} optimizer steps on each batch of rollouts"
     if name == "grpo" and a.grpo_beta:
         label += f"; a KL penalty to the SFT model, weight {a.grpo_beta:g}"
+    if name.startswith("eval") and a.eval_temperature > 0:
+        label += f"; sampled at temperature {a.eval_temperature:g}, top-p 0.95" + (
+            f", {a.eval_runs} runs" if a.eval_runs > 1 else ""
+        )
     if a.placeholders and name in ("warmup", "sft", "grpo"):
         label += "; the instruction's numbers as placeholder tokens"
     return label
@@ -297,6 +301,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="sampling seed of the evaluation (with --eval-temperature above 0; the paper "
         "reports the mean of three runs at temperature 0.6)",
     )
+    p.add_argument(
+        "--eval-runs",
+        type=int,
+        default=1,
+        help="with --eval-temperature above 0: evaluate this many times (seeds --eval-seed, "
+        "+1, ...) and report the mean and standard deviation, the paper's three runs",
+    )
     p.add_argument("--eval-batch", type=int, default=16)
     p.add_argument("--workers", type=int, default=2, help="reward and evaluation pool workers")
     p.add_argument(
@@ -321,7 +332,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
     import torch
 
     from m3pdsl.evaluate.generators import TransformersGenerator
-    from m3pdsl.evaluate.harness import evaluate
+    from m3pdsl.evaluate.harness import evaluate, evaluate_runs
     from training.data import select, to_dataset
     from training.grpo import train_grpo
     from training.sft import train_sft
@@ -507,17 +518,22 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 batch_size=a.eval_batch,
                 seed=a.eval_seed,
             )
-            res = evaluate(
-                evals,
-                gen,
-                fmt,
+            kw = dict(
                 workers=a.workers,
                 time_limit=a.eval_time_limit,
                 environment=False,
                 system="",
                 batch_size=a.eval_batch,
             )
-            return {"stage": "eval", "model": str(ckpt(model_name)), **res.to_json()}
+            if a.eval_runs == 1:
+                doc = evaluate(evals, gen, fmt, **kw).to_json()
+            else:
+                # the paper's protocol: a run per seed, each figure their mean (and `_std`)
+                seeds = range(a.eval_seed, a.eval_seed + a.eval_runs)
+                doc = evaluate_runs(evals, gen, seeds, fmt, **kw)
+                sr = [r["metrics"]["single_modal"]["sr"] for r in doc["runs"]]
+                _log(f"{fmt}: {model_name}: SR single of the {a.eval_runs} runs {sr}")
+            return {"stage": "eval", "model": str(ckpt(model_name)), **doc}
 
         return go
 
@@ -539,6 +555,13 @@ def _sr(ev: dict | None, key: str) -> float | None:
     return m[key]["sr"] if key in ("single_modal", "multi_modal") else m["all"][key]
 
 
+def _sr_std(ev: dict | None, key: str) -> float | None:
+    """The standard deviation of SR over an evaluation's runs (`--eval-runs`); None for one."""
+    if not ev or not ev.get("runs"):
+        return None
+    return ev["metrics"][key].get("sr_std")
+
+
 def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
     """The side-by-side table and its JSON."""
     rows, out = [], {}
@@ -552,7 +575,9 @@ def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
             "sr_all_sft": _sr(e1, "sr"),
             "api_sft": _sr(e1, "api"),
             "exec_sft": _sr(e1, "exec"),
+            "sr_single_sft_std": _sr_std(e1, "single_modal"),
             "sr_single_grpo": _sr(e2, "single_modal"),
+            "sr_single_grpo_std": _sr_std(e2, "single_modal"),
             "sr_multi_grpo": _sr(e2, "multi_modal"),
             "sr_all_grpo": _sr(e2, "sr"),
             "api_grpo": _sr(e2, "api"),
@@ -563,12 +588,16 @@ def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
             "stage_cpu_min": {k: round(v.get("stage_cpu_s", 0.0) / 60, 2) for k, v in st.items()},
             "stage_wall_min": {k: round(v.get("stage_wall_s", 0.0) / 60, 2) for k, v in st.items()},
             "n_eval": (e2 or e1 or {}).get("config", {}).get("n"),
+            "eval_runs_sft": (e1 or {}).get("config", {}).get("runs", 1 if e1 else None),
+            "eval_runs_grpo": (e2 or {}).get("config", {}).get("runs", 1 if e2 else None),
         }
         out[fmt] = rec
         rows.append((fmt, rec))
 
-    def f(x) -> str:
-        return "  -  " if x is None else f"{x:5.1f}"
+    def f(x, std=None) -> str:
+        if x is None:
+            return "  -  "
+        return f"{x:5.1f}" if std is None else f"{x:5.1f} ± {std:.1f}"
 
     head = (
         "| format | SR single SFT | SR single GRPO | SR multi SFT | SR multi GRPO | "
@@ -576,7 +605,8 @@ def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
         "|---|---|---|---|---|---|---|---|---|\n"
     )
     body = "".join(
-        f"| {fmt} | {f(r['sr_single_sft'])} | {f(r['sr_single_grpo'])} | {f(r['sr_multi_sft'])} "
+        f"| {fmt} | {f(r['sr_single_sft'], r['sr_single_sft_std'])} "
+        f"| {f(r['sr_single_grpo'], r['sr_single_grpo_std'])} | {f(r['sr_multi_sft'])} "
         f"| {f(r['sr_multi_grpo'])} | {f(r['api_sft'])} / {f(r['api_grpo'])} "
         f"| {f(r['exec_sft'])} / {f(r['exec_grpo'])} | {r['train_cpu_min']:.1f} "
         f"| {r['eval_cpu_min']:.1f} |\n"
@@ -597,6 +627,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--copy-share exercises copy literal numbers: add --no-placeholders")
     if a.grpo_prompts and not Path(a.grpo_prompts).is_file():
         parser.error(f"--grpo-prompts {a.grpo_prompts}: no such file (a run's grpo/prompts.jsonl)")
+    if a.eval_runs < 1:
+        parser.error("--eval-runs must be 1 or more")
+    if a.eval_runs > 1 and a.eval_temperature <= 0:
+        parser.error("--eval-runs above 1 needs --eval-temperature above 0: greedy runs agree")
     if a.grpo_filter == 1 and a.grpo_filter_by != "greedy":
         parser.error("--grpo-filter 1 sees no difference among one answer: give 2 or more")
     out = Path(a.out)
@@ -657,7 +691,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"GRPO ran {a.grpo_steps} steps (paper: 800); reward solver time limit "
             f"{a.reward_time_limit:g} s, scoring killed after {a.reward_timeout:g} s",
             f"evaluation: temperature {a.eval_temperature:g}, solver time limit "
-            f"{a.eval_time_limit:g} s",
+            f"{a.eval_time_limit:g} s"
+            + (
+                f", {a.eval_runs} runs (seeds {a.eval_seed}..{a.eval_seed + a.eval_runs - 1}): "
+                "SR is their mean ± standard deviation"
+                if a.eval_runs > 1
+                else ""
+            ),
             "CPU minutes: this process and its finished children (pool workers), per stage",
         ],
         "summary": summary,

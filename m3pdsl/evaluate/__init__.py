@@ -2,7 +2,8 @@
 
 A generator (`generators`: a local model folder, an OpenAI-compatible endpoint such as vLLM, or
 the oracle) answers each sample's prompt; `harness.evaluate` scores the answers with real solves
-in a killable process pool; `metrics` computes API / Exec / SR and the robotics metrics per
+in a killable process pool (`evaluate_runs`: once per sampling seed, the paper's mean and
+standard deviation over runs); `metrics` computes API / Exec / SR and the robotics metrics per
 family and single-/multi-modal; `report` writes JSON, markdown and a chart. `server` serves a
 local model over the OpenAI API with constrained decoding, for CPU runs of the HTTP path.
 
@@ -25,7 +26,9 @@ _EXPORTS = {
     "EvalResult": "harness",
     "build_messages": "harness",
     "evaluate": "harness",
+    "evaluate_runs": "harness",
     "compute_metrics": "metrics",
+    "mean_over_runs": "metrics",
     "write_report": "report",
     "markdown": "report",
     "answer_grammar": "grammar",

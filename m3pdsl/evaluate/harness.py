@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from m3pdsl.evaluate.generators import Answer, Generator
-from m3pdsl.evaluate.metrics import compute_metrics
+from m3pdsl.evaluate.metrics import compute_metrics, mean_over_runs
 from m3pdsl.lm.pool import KillablePool, score_many
 from m3pdsl.lm.prompt import messages, target, user_message
 
@@ -181,6 +181,62 @@ def evaluate(
     return EvalResult(records, metrics, config, warned)
 
 
+def evaluate_runs(
+    samples: Sequence[dict],
+    generator: Generator,
+    seeds: Sequence[int],
+    fmt: str = "dsl",
+    *,
+    workers: int = 2,
+    time_limit: float = 30.0,
+    timeout: float | None = None,
+    pool: KillablePool | None = None,
+    **kw: Any,
+) -> dict[str, Any]:
+    """The paper's protocol: one evaluation per sampling seed (the generator's `seed`), reported
+    as one JSON document. Its `metrics` hold every figure's mean over the runs and, beside each
+    rate, `<key>_std` (`mean_over_runs`); `config` is the first run's, with `runs` and `seeds`;
+    `records` and `warnings` are the first run's; `runs` keeps each run's seed, metrics and
+    records. One warm pool scores every run; the generator's seed is put back after. Keyword
+    arguments go to `evaluate`."""
+    if not seeds:
+        raise ValueError("no seeds: give one per run")
+    if len(seeds) > 1 and not generator.temperature:
+        raise ValueError("greedy decoding gives the same answers every run: sample to repeat runs")
+    scoring_limit = timeout if timeout is not None else 2 * time_limit + 30
+    own_pool = pool is None
+    pool = pool or KillablePool(workers, scoring_limit)
+    runs: list[EvalResult] = []
+    first_seed = generator.seed
+    try:
+        for seed in seeds:
+            generator.seed = seed
+            runs.append(
+                evaluate(
+                    samples,
+                    generator,
+                    fmt,
+                    workers=workers,
+                    time_limit=time_limit,
+                    timeout=timeout,
+                    pool=pool,
+                    **kw,
+                )
+            )
+    finally:
+        generator.seed = first_seed
+        if own_pool:
+            pool.close()
+    doc = runs[0].to_json()
+    doc["config"] = {**doc["config"], "runs": len(runs), "seeds": list(seeds)}
+    doc["metrics"] = mean_over_runs([r.metrics for r in runs])
+    doc["runs"] = [
+        {"seed": seed, "metrics": r.metrics, "records": r.records}
+        for seed, r in zip(seeds, runs, strict=True)
+    ]
+    return doc
+
+
 def _bars(total: int, progress: bool) -> list:
     if not progress or not total:
         return []
@@ -192,4 +248,4 @@ def _bars(total: int, progress: bool) -> list:
     ]
 
 
-__all__ = ["EvalResult", "build_messages", "evaluate"]
+__all__ = ["EvalResult", "build_messages", "evaluate", "evaluate_runs"]

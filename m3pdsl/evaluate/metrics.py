@@ -139,3 +139,34 @@ def compute_metrics(records: list[dict]) -> dict[str, Any]:
 
 
 __all__ = ["COLUMNS", "compute_metrics", "failure_taxonomy", "group_metrics"]
+
+
+def mean_over_runs(runs: list[dict]) -> dict[str, Any]:
+    """The metrics of several runs of one evaluation (sampled decoding, one seed each), as the
+    paper reports them: every figure the mean over the runs, and beside each rate `<key>_std`,
+    its sample standard deviation (0 for one run). Counts that do not move between runs (`n`,
+    `families`) stay as they are; a figure that is None in some run is averaged over the others."""
+    from statistics import stdev
+
+    if not runs:
+        raise ValueError("no runs to average")
+
+    def merge(nodes: list[Any]) -> Any:
+        first = nodes[0]
+        if isinstance(first, dict):
+            out: dict[str, Any] = {}
+            for key in first:
+                vals = [n.get(key) for n in nodes if isinstance(n, dict)]
+                out[key] = merge(vals)
+                nums = [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]
+                if key in RATE_KEYS and nums:
+                    out[f"{key}_std"] = round(stdev(nums), 2) if len(nums) > 1 else 0.0
+            return out
+        nums = [n for n in nodes if isinstance(n, (int, float)) and not isinstance(n, bool)]
+        if nums and len(nums) == len([n for n in nodes if n is not None]):
+            if all(n == nums[0] for n in nums):
+                return nums[0]
+            return round(mean(nums), 4)
+        return first
+
+    return merge(runs)

@@ -3,6 +3,7 @@
 The markdown has the paper's layout: one row per family with API / Exec / SR and the robotics
 metrics (trajectory SR, semantic SR, collision-free rate, normalised path length), then the
 single-modal and multi-modal macro averages and the pooled figures, then the failure taxonomy.
+An evaluation of several runs (`evaluate_runs`) shows each rate as mean ± standard deviation.
 The chart is API / Exec / SR per family, grouped bars (matplotlib, Agg backend: no display).
 """
 
@@ -21,10 +22,11 @@ RESULTS_MD = "results.md"
 PER_FAMILY_PNG = "per_family.png"
 
 
-def _cell(value: Any, key: str) -> str:
+def _cell(value: Any, key: str, std: Any = None) -> str:
     if value is None:
         return "–"
-    return f"{value:.2f}" if key == "path_length" else f"{value:.1f}"
+    text = f"{value:.2f}" if key == "path_length" else f"{value:.1f}"
+    return text if std is None else f"{text} ± {std:.1f}"
 
 
 def markdown(result) -> str:
@@ -39,6 +41,14 @@ def markdown(result) -> str:
         f", shots: {cfg.get('shots', 0)}, grammar: {cfg.get('grammar', False)}",
         f"- generator: {cfg.get('generator')}, max new tokens: {cfg.get('max_new_tokens', '–')}, "
         f"temperature: {cfg.get('temperature', '–')}, seed: {cfg.get('seed', '–')}",
+        *(
+            [
+                f"- {cfg['runs']} runs (seeds {', '.join(map(str, cfg.get('seeds', [])))}): every "
+                "figure is their mean, rates with the standard deviation over the runs (±)"
+            ]
+            if cfg.get("runs", 1) > 1
+            else []
+        ),
         "- single-/multi-modal rows: macro average over families; all: pooled over samples. "
         "Traj./Sem. SR over solvable samples, collision-free over returned plans, path length "
         "over the reference's (UAV plans).",
@@ -49,7 +59,8 @@ def markdown(result) -> str:
     lines.append("|" + "|".join(["---", "---", "--:"] + ["--:"] * len(COLUMNS)) + "|")
 
     def row(name: str, modal: str, g: dict) -> str:
-        cells = [name, modal, str(g["n"]), *(_cell(g.get(k), k) for k, _ in COLUMNS)]
+        cells = [name, modal, str(g["n"])]
+        cells += [_cell(g.get(k), k, g.get(f"{k}_std")) for k, _ in COLUMNS]
         return "| " + " | ".join(cells) + " |"
 
     for fam, g in m["per_family"].items():

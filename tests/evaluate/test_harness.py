@@ -28,7 +28,7 @@ from m3pdsl.evaluate.generators import (
 )
 from m3pdsl.evaluate.grammar import TAGS, answer_conforms, answer_grammar, code_parses
 from m3pdsl.evaluate.harness import build_messages, evaluate
-from m3pdsl.evaluate.metrics import compute_metrics
+from m3pdsl.evaluate.metrics import compute_metrics, mean_over_runs
 from m3pdsl.lm import KillablePool, parse_completion, target
 from m3pdsl.lm.score import FAILURE_MODES
 
@@ -331,6 +331,40 @@ def test_single_and_multi_modal_figures_are_macro_averages():
     }
 
 
+def test_runs_of_one_evaluation_average_with_their_spread():
+    def rec(i, ok):
+        return {
+            "id": f"uav-{i}",
+            "family": "uav",
+            "modal": "single",
+            "expected": "solved",
+            "api": 1.0,
+            "exec": True,
+            "correct": ok,
+            "format": True,
+            "traj_ok": ok,
+            "semantic_ok": True,
+            "collision_free": True,
+            "path_length_ratio": 1.0 + i,
+            "failure": None if ok else "semantic",
+        }
+
+    runs = [
+        compute_metrics([rec(0, True), rec(1, True), rec(2, False), rec(3, False)]),
+        compute_metrics([rec(0, True), rec(1, True), rec(2, True), rec(3, False)]),
+        compute_metrics([rec(0, True), rec(1, True), rec(2, True), rec(3, True)]),
+    ]
+    m = mean_over_runs(runs)
+    assert m["single_modal"]["sr"] == 75.0 and m["single_modal"]["sr_std"] == 25.0
+    assert m["per_family"]["uav"]["sr"] == 75.0 and m["all"]["n"] == 4  # counts stay
+    assert m["all"]["api"] == 100.0 and m["all"]["api_std"] == 0.0
+    assert m["failures"]["counts"]["semantic"] == 1.0  # (2 + 1 + 0) / 3
+    one = mean_over_runs(runs[:1])
+    assert one["single_modal"]["sr"] == 50.0 and one["single_modal"]["sr_std"] == 0.0
+    with pytest.raises(ValueError):
+        mean_over_runs([])
+
+
 def test_the_cli_writes_json_markdown_and_a_chart(small_bench, server, tmp_path, capsys):
     from m3pdsl.cli import main
 
@@ -354,3 +388,27 @@ def test_the_cli_writes_json_markdown_and_a_chart(small_bench, server, tmp_path,
     # bad usage: one line, exit 2
     assert main(["eval", "--model", str(tmp_path / "nope"), "--bench", str(small_bench)]) == 2
     assert "no such folder" in capsys.readouterr().err
+
+
+def test_the_cli_repeats_a_sampled_evaluation_and_reports_mean_and_spread(
+    small_bench, tiny_dir, tmp_path, capsys
+):
+    from m3pdsl.cli import main
+
+    out = tmp_path / "runs"
+    args = ["eval", "--model", str(tiny_dir), "--bench", str(small_bench), "--limit", "2"]
+    args += ["--max-new-tokens", "8", "--workers", "1", "--out", str(out)]
+    assert main([*args, "--temperature", "0.8", "--seed", "5", "--runs", "2"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert data["config"]["runs"] == 2 and data["config"]["seeds"] == [5, 6]
+    assert [r["seed"] for r in data["runs"]] == [5, 6]
+    assert all(len(r["records"]) == 2 for r in data["runs"])
+    # another seed, other answers: the runs are separate draws
+    answers = [[rec["answer"] for rec in r["records"]] for r in data["runs"]]
+    assert answers[0] != answers[1]
+    assert data["metrics"]["single_modal"]["sr_std"] >= 0.0
+    md = (out / "results.md").read_text()
+    assert "2 runs (seeds 5, 6)" in md and " ± " in md
+    capsys.readouterr()
+    assert main([*args, "--runs", "2"]) == 2  # greedy runs would all agree
+    assert "--temperature above 0" in capsys.readouterr().err

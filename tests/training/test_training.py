@@ -582,6 +582,18 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     assert (again / "dsl" / "grpo" / "prompts.jsonl").read_text().splitlines() == lines
     with pytest.raises(SystemExit):
         main([*rerun_args, "--grpo-prompts", str(tmp_path / "missing.jsonl")])
+    # the paper's protocol: sampled at temperature 0.6, several runs, their mean and spread
+    sampled = [*args, "--out", str(again), "--stages", "eval_sft", "--force"]
+    assert main([*sampled, "--eval-temperature", "0.6", "--eval-runs", "2"]) == 0
+    ev = json.loads((again / "dsl" / "eval_sft.json").read_text())
+    assert [r["seed"] for r in ev["runs"]] == [0, 1] and ev["config"]["runs"] == 2
+    srs = [r["metrics"]["single_modal"]["sr"] for r in ev["runs"]]
+    assert ev["metrics"]["single_modal"]["sr"] == pytest.approx(sum(srs) / 2, abs=1e-3)
+    summary = json.loads((again / "demo.json").read_text())["summary"]["dsl"]
+    assert summary["sr_single_sft_std"] == ev["metrics"]["single_modal"]["sr_std"] >= 0
+    assert summary["eval_runs_sft"] == 2 and summary["eval_runs_grpo"] == 1
+    with pytest.raises(SystemExit):  # greedy runs would all agree
+        main([*sampled, "--eval-runs", "2"])
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
