@@ -90,6 +90,7 @@ _FILTERED = {
     "reward": "score differently",
     "correct": "are right and wrong",
     "greedy": "hold a right one where the greedy answer is wrong",
+    "sharpen": "are right and wrong where the greedy answer is right",
 }
 
 
@@ -265,10 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grpo-filter-by",
         default="reward",
-        choices=("reward", "correct", "greedy"),
+        choices=("reward", "correct", "greedy", "sharpen"),
         help="what must differ among the K answers: the total reward (every group with an "
-        "advantage), correctness (some right, some wrong), or greedy (the greedy answer is "
-        "wrong and a sampled one right)",
+        "advantage), correctness (some right, some wrong), greedy (the greedy answer is "
+        "wrong and a sampled one right) or sharpen (the greedy answer is right and the sampled "
+        "ones right and wrong)",
     )
     p.add_argument(
         "--grpo-accumulation",
@@ -469,7 +471,10 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 f"{what} ({filtered['all_right']} all right, {filtered['all_wrong']} all wrong"
                 + (
                     f", {filtered['greedy_right']} greedy answers right, not sampled"
-                    if "greedy_right" in filtered
+                    if a.grpo_filter_by == "greedy"
+                    else f", {filtered['candidates'] - filtered['greedy_right']} greedy answers "
+                    "wrong, not sampled"
+                    if a.grpo_filter_by == "sharpen"
                     else ""
                 )
                 + f"): the prompts; by family {filtered['families']}"

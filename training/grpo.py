@@ -162,16 +162,16 @@ def mask_rollout_placeholders(model, tokenizer) -> None:
     inner.generate = masked_generate
 
 
-FILTERS = ("reward", "correct", "greedy")
+FILTERS = ("reward", "correct", "greedy", "sharpen")
 
 
 def group_differs(
     scores: Sequence[dict], by: str = "reward", weights: Sequence[float] = PAPER_REWARD_WEIGHTS
 ) -> bool:
     """Whether a group of answers' scores gives GRPO an advantage to learn from: their total
-    rewards differ (`by="reward"`), or some are right and some wrong (`by="correct"`, and
-    `"greedy"`, whose group holds the greedy answer beside the sampled ones)."""
-    if by in ("correct", "greedy"):
+    rewards differ (`by="reward"`), or some are right and some wrong (`by="correct"` and
+    `"sharpen"`, and `"greedy"`, whose group holds the greedy answer beside the sampled ones)."""
+    if by in ("correct", "greedy", "sharpen"):
         return len({bool(sc["correct"]) for sc in scores}) > 1
     if by == "reward":
         return len({round(total_reward(sc, weights), 9) for sc in scores}) > 1
@@ -215,10 +215,14 @@ def informative_prompts(
       a prompt the greedy answer gets right mostly teaches the policy to avoid its own sampling
       accidents, which leaves the greedy answer as it was; these are the prompts where the
       advantage points away from the greedy answer. Prompts whose greedy answer is right are
-      not sampled.
+      not sampled;
+    - `by="sharpen"`: the greedy answer is right and the sampled ones are right and wrong.
+      These groups teach the policy to avoid its own sampling accidents: they raise SR under
+      sampled decoding (the paper's protocol) and leave the greedy answer where it was.
+      Prompts whose greedy answer is wrong are not sampled.
     It stops once `want` are kept. The stats count the candidates tried, those kept, those
     whose sampled answers are all right and all wrong, those whose greedy answer is right
-    (`by="greedy"`), and the kept ones per family."""
+    (`by="greedy"` and `"sharpen"`), and the kept ones per family."""
     from m3pdsl.evaluate.generators import LocalModel
     from training.data import prompt_messages
 
@@ -231,7 +235,7 @@ def informative_prompts(
     per_batch = max(1, batch_size // answers)
     kept: list[dict] = []
     stats: dict[str, Any] = {"candidates": 0, "kept": 0, "all_right": 0, "all_wrong": 0}
-    if by == "greedy":
+    if by in ("greedy", "sharpen"):
         stats["greedy_right"] = 0
     families: dict[str, int] = {}
 
@@ -255,11 +259,13 @@ def informative_prompts(
             encoded = [lm.prompt_ids(prompt_messages(s, fmt, style)) for s in chunk]
             stats["candidates"] += len(chunk)
             first: list[list[dict]] = [[] for _ in chunk]
-            if by == "greedy":
+            if by in ("greedy", "sharpen"):
                 greedy = answer(chunk, encoded, 1, 0.0, None)
                 stats["greedy_right"] += sum(bool(sc["correct"]) for sc in greedy)
-                first = [[sc] for sc in greedy]
-                todo = [i for i, sc in enumerate(greedy) if not sc["correct"]]
+                # greedy: the greedy answer is one of the group; sharpen: only the samples
+                first = [[sc] if by == "greedy" else [] for sc in greedy]
+                want_right = by == "sharpen"
+                todo = [i for i, sc in enumerate(greedy) if bool(sc["correct"]) == want_right]
             else:
                 todo = list(range(len(chunk)))
             if todo:

@@ -151,22 +151,22 @@ def mean_over_runs(runs: list[dict]) -> dict[str, Any]:
     if not runs:
         raise ValueError("no runs to average")
 
-    def merge(nodes: list[Any]) -> Any:
+    def merge(nodes: list[Any], key: str | None = None) -> Any:
         first = nodes[0]
         if isinstance(first, dict):
             out: dict[str, Any] = {}
-            for key in first:
-                vals = [n.get(key) for n in nodes if isinstance(n, dict)]
-                out[key] = merge(vals)
+            for k in first:
+                vals = [n.get(k) for n in nodes if isinstance(n, dict)]
+                out[k] = merge(vals, k)
                 nums = [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]
-                if key in RATE_KEYS and nums:
-                    out[f"{key}_std"] = round(stdev(nums), 2) if len(nums) > 1 else 0.0
+                if k in RATE_KEYS and nums:
+                    out[f"{k}_std"] = round(stdev(nums), 2) if len(nums) > 1 else 0.0
             return out
         nums = [n for n in nodes if isinstance(n, (int, float)) and not isinstance(n, bool)]
         if nums and len(nums) == len([n for n in nodes if n is not None]):
             if all(n == nums[0] for n in nums):
                 return nums[0]
-            return round(mean(nums), 4)
+            return round(mean(nums), 2 if key in RATE_KEYS else 4)
         return first
 
     return merge(runs)

@@ -134,6 +134,7 @@ def test_a_group_has_an_advantage_where_its_answers_score_differently(small_benc
     assert group_differs([right, wrong]) and group_differs([right, wrong], "correct")
     assert group_differs([wrong, empty]) and not group_differs([wrong, empty], "correct")
     assert group_differs([wrong, right], "greedy") and not group_differs([wrong, empty], "greedy")
+    assert group_differs([right, wrong], "sharpen") and not group_differs([right, right], "sharpen")
     with pytest.raises(ValueError, match="must be one of"):
         group_differs([right], "loss")
 
@@ -158,6 +159,12 @@ def test_informative_prompts_samples_each_prompt_and_drops_groups_of_equal_rewar
             tiny, samples, "dsl", scorer=scorer, by="greedy", progress=False, **kwargs
         )
         assert kept == [] and stats["greedy_right"] == 0 and stats["all_wrong"] == 3
+        # by sharpen: only prompts the greedy answer gets right are sampled, and there is none
+        kept, stats = informative_prompts(
+            tiny, samples, "dsl", scorer=scorer, by="sharpen", progress=False, **kwargs
+        )
+        assert kept == [] and stats["candidates"] == 3 and stats["greedy_right"] == 0
+        assert stats["all_right"] == stats["all_wrong"] == 0  # nothing sampled
     with pytest.raises(ValueError, match="at least 2"):
         informative_prompts(tiny, samples, "dsl", answers=1)
 
