@@ -39,8 +39,9 @@ states every number; the system prompt and the ENVIRONMENT block would triple th
 a model that cannot use them); learning rates are a tiny model's (3e-3 for the warm-up, 1e-3 for
 the LoRA SFT, `--grpo-lr` 2e-4 for GRPO's LoRA; the paper's 2e-4 and 2e-6 are for LoRA on a
 pretrained 8B); GRPO runs `--grpo-steps` steps, not 800, of 2 prompts x 4 generations; fp32, not
-bf16. Evaluation decodes greedily by default (`--eval-temperature 0.6` is the paper's protocol)
-with the harness of `m3pdsl.evaluate`.
+bf16. Evaluation decodes greedily by default; `--eval-temperature 0.6 --eval-runs 3` is the
+paper's protocol (three sampled runs, SR their mean ± standard deviation). It uses the harness
+of `m3pdsl.evaluate`.
 
 CPU time is that of this process and its finished children (the reward and evaluation pools'
 workers, closed after each stage), per stage; the tokenizer's is counted in each format's
