@@ -138,9 +138,6 @@ def compute_metrics(records: list[dict]) -> dict[str, Any]:
     }
 
 
-__all__ = ["COLUMNS", "compute_metrics", "failure_taxonomy", "group_metrics"]
-
-
 def mean_over_runs(runs: list[dict]) -> dict[str, Any]:
     """The metrics of several runs of one evaluation (sampled decoding, one seed each), as the
     paper reports them: every figure the mean over the runs, and beside each rate `<key>_std`,
@@ -170,3 +167,6 @@ def mean_over_runs(runs: list[dict]) -> dict[str, Any]:
         return first
 
     return merge(runs)
+
+
+__all__ = ["COLUMNS", "compute_metrics", "failure_taxonomy", "group_metrics", "mean_over_runs"]
