@@ -467,18 +467,16 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 by=a.grpo_filter_by,
             )
             what = _FILTERED[a.grpo_filter_by]
+            skipped = ""  # the prompts a greedy answer ruled out before sampling
+            if a.grpo_filter_by == "greedy":
+                skipped = f", {filtered['greedy_right']} greedy answers right, not sampled"
+            elif a.grpo_filter_by == "sharpen":
+                wrong = filtered["candidates"] - filtered["greedy_right"]
+                skipped = f", {wrong} greedy answers wrong, not sampled"
             _log(
                 f"{fmt}: {filtered['kept']} of {filtered['candidates']} prompts have answers that "
                 f"{what} ({filtered['all_right']} all right, {filtered['all_wrong']} all wrong"
-                + (
-                    f", {filtered['greedy_right']} greedy answers right, not sampled"
-                    if a.grpo_filter_by == "greedy"
-                    else f", {filtered['candidates'] - filtered['greedy_right']} greedy answers "
-                    "wrong, not sampled"
-                    if a.grpo_filter_by == "sharpen"
-                    else ""
-                )
-                + f"): the prompts; by family {filtered['families']}"
+                f"{skipped}): the prompts; by family {filtered['families']}"
             )
             if not prompts:
                 raise SystemExit(f"{fmt}: no prompt has answers that {what}: no GRPO to run")
