@@ -132,27 +132,6 @@ def cmd_schema(args) -> int:
     return EXIT_OK
 
 
-def _quiet_highs_banner() -> None:
-    """HiGHS prints a copyright banner to the process's stdout the first time a solver object is
-    made; make that first one with stdout pointed at /dev/null, so `m3p solve` prints its own
-    report only."""
-    import os
-
-    try:
-        import highspy
-    except ImportError:
-        return
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
 def _checked(path: str):
     """Read and check a mission, printing its diagnostics; (result, name), result None on errors."""
     source, name = _read(path)
@@ -164,13 +143,14 @@ def _checked(path: str):
 
 def cmd_solve(args) -> int:
     from m3pdsl.backends import SolverError, Status
+    from m3pdsl.backends.base import quiet_highs_banner
     from m3pdsl.compiler.lower import LoweringError
     from m3pdsl.pipeline import solve_mission
 
     res, name = _checked(args.file)
     if res is None:
         return EXIT_MISSION_ERROR
-    _quiet_highs_banner()
+    quiet_highs_banner()
     try:
         sol = solve_mission(
             res.mission,

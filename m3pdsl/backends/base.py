@@ -77,6 +77,29 @@ def prepare_highs_threads(threads: int | None) -> None:
     highspy.Highs.resetGlobalScheduler(True)
 
 
+def quiet_highs_banner() -> None:
+    """HiGHS prints a copyright banner to the process's stdout the first time a solver object is
+    made. Make that first one with stdout pointed at /dev/null, so what a command prints (a
+    report, or JSON another program reads) holds only its own output. Worker processes call it
+    when they start: they share the parent's stdout."""
+    import os
+    import sys
+
+    try:
+        import highspy
+    except ImportError:
+        return
+    sys.stdout.flush()
+    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 class Backend(ABC):
     """A modelling layer (CVXPY, Pyomo) that can hand a flat model to several solvers."""
 

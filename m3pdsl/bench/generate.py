@@ -759,8 +759,12 @@ def _run(tasks: list[Task], seed, time_limit, gap, workers: int, progress: bool)
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        from m3pdsl.backends.base import quiet_highs_banner
+
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=quiet_highs_banner
+        ) as pool:
             futures = [pool.submit(_work, a) for a in args]
             for fut in as_completed(futures):
                 if p is not None:

@@ -167,8 +167,12 @@ def _map(args: list, workers: int, progress: bool) -> Iterable[dict]:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        from m3pdsl.backends.base import quiet_highs_banner
+
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=quiet_highs_banner
+        ) as pool:
             for fut in as_completed([pool.submit(_check, a) for a in args]):
                 if p is not None:
                     p.advance(job)

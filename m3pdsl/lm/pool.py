@@ -26,8 +26,11 @@ STARTUP_S = 120.0
 
 
 def _serve(conn: Connection) -> None:
+    from m3pdsl.backends.base import quiet_highs_banner
+
     with contextlib.suppress(OSError):
         os.setsid()
+    quiet_highs_banner()  # the worker shares the parent's stdout, which may be JSON
     conn.send("ready")
     while True:
         try:

@@ -222,8 +222,9 @@ def test_wording_covers_every_family_and_variant():
     assert len(texts) > 15  # openers differ
 
 
-def test_same_seed_same_files_whatever_the_worker_count(small, tmp_path):
+def test_same_seed_same_files_whatever_the_worker_count(small, tmp_path, capfd):
     generate_bench(tmp_path, 0, workers=2, limit=2, families=FAST, progress=False, log=quiet)
+    assert "HiGHS" not in capfd.readouterr().out  # the workers share stdout: no solver banner
     for name in ("grpo", "sft", "eval", "ood_obstacles", "ood_agents"):
         assert (tmp_path / f"{name}.jsonl").read_bytes() == (small / f"{name}.jsonl").read_bytes()
 

@@ -354,29 +354,33 @@ def test_runs_of_one_evaluation_average_with_their_spread():
         mean_over_runs([])
 
 
-def test_the_cli_writes_json_markdown_and_a_chart(small_bench, server, tmp_path, capsys):
+def test_the_cli_writes_json_markdown_and_a_chart(small_bench, server, tmp_path, capfd):
     from m3pdsl.cli import main
 
     out = tmp_path / "oracle"
     rc = main(f"eval --model oracle --bench {small_bench} --limit 2 --out {out}".split())
     assert rc == 0
-    printed = capsys.readouterr().out
+    printed = capfd.readouterr().out
     assert "| family |" in printed and "single-modal" in printed
     data = json.loads((out / "results.json").read_text())
     assert data["metrics"]["all"]["sr"] == 100.0 and len(data["records"]) == 2
     assert (out / "results.md").read_text().startswith("# Evaluation: oracle")
     assert (out / "per_family.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # metrics as JSON on stdout: the scoring workers' solvers print nothing there
+    args = f"--bench {small_bench} --limit 1 --json --out {tmp_path / 'oracle_json'}".split()
+    rc = main(["eval", "--model", "oracle", *args])
+    assert rc == 0 and json.loads(capfd.readouterr().out)["all"]["sr"] == 100.0
     # an endpoint, constrained, metrics as JSON
     out = tmp_path / "served"
     args = f"--limit 1 --grammar --max-new-tokens 8 --json --out {out}".split()
     rc = main(["eval", "--model", server.url, "--bench", str(small_bench), *args])
     assert rc == 0
-    metrics = json.loads(capsys.readouterr().out)
+    metrics = json.loads(capfd.readouterr().out)
     assert metrics["generation"]["grammar_ignored"] == 0
     assert {p.name for p in out.iterdir()} == {"results.json", "results.md", "per_family.png"}
     # bad usage: one line, exit 2
     assert main(["eval", "--model", str(tmp_path / "nope"), "--bench", str(small_bench)]) == 2
-    assert "no such folder" in capsys.readouterr().err
+    assert "no such folder" in capfd.readouterr().err
 
 
 def test_the_cli_repeats_a_sampled_evaluation_and_reports_mean_and_spread(
