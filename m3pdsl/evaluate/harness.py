@@ -23,6 +23,8 @@ from m3pdsl.evaluate.metrics import compute_metrics, mean_over_runs
 from m3pdsl.lm.pool import KillablePool, score_many
 from m3pdsl.lm.prompt import messages, target, user_message
 
+Key = tuple[str, str]  # (sample id, answer text): what a score depends on within one evaluation
+
 
 @dataclass
 class EvalResult:
@@ -86,11 +88,13 @@ def evaluate(
     environment: bool = True,
     system: str | None = None,
     pool: KillablePool | None = None,
+    scores: dict[Key, dict] | None = None,
 ) -> EvalResult:
     """Generate and score an answer for each sample (the first `limit`). `time_limit` is the
     solver's, `timeout` (default `2 * time_limit + 30`) the wall-clock limit of one scoring.
     Pass a `pool` to keep its workers warm across runs (it is left open; `workers` is then
-    its size)."""
+    its size). `scores` maps (sample id, answer text) to a score already made with the same
+    format and limits: such an answer is not scored again, and every new score is added."""
     if generator.grammar and fmt != "dsl":
         raise ValueError("the answer grammar constrains missions: use fmt='dsl' with it")
     todo = list(samples if limit is None else samples[:limit])
@@ -105,12 +109,14 @@ def evaluate(
     if own_pool:
         pool = KillablePool(workers, scoring_limit)
     scorer = ThreadPoolExecutor(1, thread_name_prefix="m3p-score")
-    pending: list[tuple[Future, list[Answer]]] = []
+    pending: list[tuple[Future, list[Key], list[Key], list[Answer]]] = []
+    known = scores if scores is not None else {}
 
-    def collect(done: tuple[Future, list[Answer]]) -> None:
-        fut, answers = done
-        scores = fut.result()
-        records.extend(_record(s, a) for s, a in zip(scores, answers, strict=True))
+    def collect(done: tuple[Future, list[Key], list[Key], list[Answer]]) -> None:
+        fut, fresh, keys, answers = done
+        for key, score in zip(fresh, fut.result(), strict=True):
+            known[key] = score
+        records.extend(_record(known[k], a) for k, a in zip(keys, answers, strict=True))
         if bars:
             bars[1].update(len(answers))
 
@@ -133,7 +139,11 @@ def evaluate(
                 )
                 warned.append(msg)
                 print(f"m3p eval: warning: {msg}", file=sys.stderr)
-            jobs = [(s, a.text) for s, a in zip(batch, answers, strict=True)]
+            keys = [(str(s["id"]), a.text) for s, a in zip(batch, answers, strict=True)]
+            # only answers not scored before (in an earlier run) go to the pool
+            fresh = {k: s for k, s in zip(keys, batch, strict=True) if k not in known}
+            jobs = [(s, text) for (_, text), s in fresh.items()]
+            fresh_keys = list(fresh)
             fut = scorer.submit(
                 score_many,
                 jobs,
@@ -146,7 +156,7 @@ def evaluate(
             # at most one batch is scored while the next one is generated
             while pending:
                 collect(pending.pop(0))
-            pending.append((fut, answers))
+            pending.append((fut, fresh_keys, keys, answers))
         while pending:
             collect(pending.pop(0))
     finally:
@@ -197,8 +207,9 @@ def evaluate_runs(
     as one JSON document. Its `metrics` hold every figure's mean over the runs and, beside each
     rate, `<key>_std` (`mean_over_runs`); `config` is the first run's, with `runs` and `seeds`;
     `records` and `warnings` are the first run's; `runs` keeps each run's seed, metrics and
-    records. One warm pool scores every run; the generator's seed is put back after. Keyword
-    arguments go to `evaluate`."""
+    records. One warm pool scores every run, and an answer a sample already got in an earlier
+    run is not scored again; the generator's seed is put back after. Keyword arguments go to
+    `evaluate`."""
     if not seeds:
         raise ValueError("no seeds: give one per run")
     if len(seeds) > 1 and not generator.temperature:
@@ -207,6 +218,7 @@ def evaluate_runs(
     own_pool = pool is None
     pool = pool or KillablePool(workers, scoring_limit)
     runs: list[EvalResult] = []
+    scores: dict[Key, dict] = {}  # a sampled answer often repeats across runs: scored once
     first_seed = generator.seed
     try:
         for seed in seeds:
@@ -220,6 +232,7 @@ def evaluate_runs(
                     time_limit=time_limit,
                     timeout=timeout,
                     pool=pool,
+                    scores=scores,
                     **kw,
                 )
             )

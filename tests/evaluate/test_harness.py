@@ -110,6 +110,24 @@ def test_the_oracle_scores_full_marks(eval_samples, fmt, pool):
     )
 
 
+def test_an_answer_scored_before_is_not_scored_again(eval_samples, pool):
+    """Runs of a sampled evaluation share their scores: the same answer to the same sample is
+    taken from `scores`, a new one is scored and added."""
+    two = eval_samples[:2]
+    scores: dict = {}
+    first = evaluate(two, OracleGenerator("dsl"), "dsl", progress=False, pool=pool, scores=scores)
+    assert set(scores) == {(s["id"], target(s, "dsl")) for s in two}
+    again = evaluate(two, OracleGenerator("dsl"), "dsl", progress=False, pool=pool, scores=scores)
+    # not solved again: the same scores, down to the time each scoring took
+    assert [r["time_s"] for r in again.records] == [r["time_s"] for r in first.records]
+    assert [r["correct"] for r in again.records] == [True, True]
+    other = evaluate(
+        two, FixedGenerator(["mission", "mission"]), "dsl", progress=False, pool=pool, scores=scores
+    )
+    assert len(scores) == 4  # a new answer to each sample: scored, and kept
+    assert [r["exec"] for r in other.records] == [False, False]
+
+
 # ---------------------------------------------------------------------------------------------
 # (b) a tiny local model
 
