@@ -171,6 +171,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vocab-size", type=int, default=2048)
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 on shared cores)")
     p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="training seed: the initial model's weights, the warm-up's variants, every "
+        "stage's data order and the GRPO prompts (one run of a recipe is one draw: train with "
+        "a few seeds to learn its spread); an --out folder holds one seed's initial model",
+    )
+    p.add_argument(
         "--warmup-epochs",
         type=float,
         default=52.0,
@@ -382,7 +390,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             from training.augment import augmented
 
             variants = max(1, round(epochs))
-            rows = augmented(train, variants, seed=0, reword=a.reword)
+            rows = augmented(train, variants, seed=a.seed, reword=a.reword)
             epochs = epochs / variants
         data = to_dataset(rows, fmt, "short", placeholders=a.placeholders)
         if a.copy_share > 0:
@@ -390,7 +398,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
 
             from training.augment import with_copy_rows
 
-            data = Dataset.from_list(with_copy_rows(list(data), rows, a.copy_share, seed=0))
+            data = Dataset.from_list(with_copy_rows(list(data), rows, a.copy_share, seed=a.seed))
         return train_sft(
             base,
             data,
@@ -402,6 +410,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             gradient_accumulation_steps=1,
             max_length=seq_len,
             logging_steps=20,
+            seed=a.seed,
             # batches of like lengths: less padding, the same samples each epoch
             train_sampling_strategy="group_by_length",
         )
@@ -418,6 +427,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             gradient_accumulation_steps=1,
             max_length=seq_len,
             logging_steps=5,
+            seed=a.seed,
         )
 
     def grpo_stage(path: Path) -> dict:
@@ -436,11 +446,11 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
 
             # a quarter more (some variants no longer solve); every sample when filtering
             need = len(prompts) if a.grpo_filter else -(-steps_need * 5 // 4)
-            picked = random.Random(0).sample(prompts, min(len(prompts), need))
+            picked = random.Random(a.seed).sample(prompts, min(len(prompts), need))
             prompts = checked_variants(
                 picked,
                 fmt,
-                seed=1000,
+                seed=1000 + a.seed,
                 reword=a.reword,
                 workers=a.workers,
                 time_limit=a.reward_time_limit,
@@ -450,7 +460,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
         if a.grpo_filter:
             from training.grpo import informative_prompts
 
-            candidates = random.Random(1).sample(prompts, len(prompts))
+            candidates = random.Random(1 + a.seed).sample(prompts, len(prompts))
             prompts, filtered = informative_prompts(
                 ckpt("sft"),
                 candidates,
@@ -465,6 +475,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 time_limit=a.reward_time_limit,
                 timeout=a.reward_timeout,
                 by=a.grpo_filter_by,
+                seed=a.seed,
             )
             what = _FILTERED[a.grpo_filter_by]
             skipped = ""  # the prompts a greedy answer ruled out before sampling
@@ -505,6 +516,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             top_entropy_quantile=a.grpo_entropy_quantile,
             num_iterations=a.grpo_iterations,
             logging_steps=1,
+            seed=a.seed,
         )
         if filtered is not None:
             info["filter"] = {"answers": a.grpo_filter, "by": a.grpo_filter_by, **filtered}
@@ -668,12 +680,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             size=a.size,
             vocab_size=a.vocab_size,
             formats=a.formats,
+            seed=a.seed,
             placeholders=a.placeholders,
         )
         tok_cpu = clock.cpu_s()
-        (base / "demo_base.json").write_text(json.dumps({"cpu_s": tok_cpu}))
+        (base / "demo_base.json").write_text(json.dumps({"cpu_s": tok_cpu, "seed": a.seed}))
     elif (base / "demo_base.json").exists():
-        tok_cpu = json.loads((base / "demo_base.json").read_text())["cpu_s"]
+        made = json.loads((base / "demo_base.json").read_text())
+        tok_cpu = made["cpu_s"]
+        if made.get("seed", 0) != a.seed:  # folders from before --seed were seed 0's
+            parser.error(
+                f"the initial model in {base} was built with --seed {made.get('seed', 0)}, not "
+                f"{a.seed}: use another --out for each seed"
+            )
     from training.common import writes_placeholders
 
     if writes_placeholders(base) != a.placeholders:

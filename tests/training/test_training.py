@@ -604,3 +604,24 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
+
+
+def test_the_cpu_demo_seed_draws_another_initial_model(small_bench, tmp_path):
+    """`--seed` draws the initial weights (the tokenizer is the corpus's, the same for every
+    seed), the folder records it, and a second seed in the same folder is refused."""
+    from safetensors.torch import load_file
+
+    from training.demo_cpu import main
+
+    args = ["--bench", str(small_bench), "--formats", "dsl", "--size", "test"]
+    args += ["--vocab-size", "512", "--families", "footstep", "--stages", "tokenizer"]
+    for seed in (0, 1):
+        assert main([*args, "--out", str(tmp_path / f"s{seed}"), "--seed", str(seed)]) == 0
+    s0, s1 = (tmp_path / f"s{seed}" / "base" for seed in (0, 1))
+    assert json.loads((s1 / "demo_base.json").read_text())["seed"] == 1
+    assert (s0 / "tokenizer.json").read_text() == (s1 / "tokenizer.json").read_text()
+    w0, w1 = (load_file(str(d / "model.safetensors")) for d in (s0, s1))
+    assert w0.keys() == w1.keys()
+    assert any(not (w0[k] == w1[k]).all() for k in w0 if w0[k].dim() == 2)
+    with pytest.raises(SystemExit):
+        main([*args, "--out", str(tmp_path / "s0"), "--seed", "1"])
