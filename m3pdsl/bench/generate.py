@@ -48,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from m3pdsl.bench import compositions, instructions, modalities, uav
+from m3pdsl.bench.parallel import map_unordered
 from m3pdsl.bench.validate import environment_problems
 from m3pdsl.compiler import compile_text
 from m3pdsl.compiler.printer import mission_to_text
@@ -733,43 +734,8 @@ def generate_bench(
 
 def _run(tasks: list[Task], seed, time_limit, gap, workers: int, progress: bool):
     """Yield each task's result as it finishes, in parallel when `workers > 1`."""
-    from contextlib import nullcontext
-
-    bar = nullcontext()
-    if progress and tasks:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-        bar = Progress(
-            "[progress.description]{task.description}",
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            transient=False,
-        )
-    with bar as p:
-        job = p.add_task("generating", total=len(tasks)) if p is not None else None
-        args = [(t, seed, time_limit, gap) for t in tasks]
-        if workers <= 1:
-            it: Iterable[dict] = map(_work, args)
-            for row in it:
-                if p is not None:
-                    p.advance(job)
-                yield row
-            return
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        from m3pdsl.backends.base import quiet_highs_banner
-
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=quiet_highs_banner
-        ) as pool:
-            futures = [pool.submit(_work, a) for a in args]
-            for fut in as_completed(futures):
-                if p is not None:
-                    p.advance(job)
-                yield fut.result()
+    args = [(t, seed, time_limit, gap) for t in tasks]
+    yield from map_unordered(_work, args, workers, progress, "generating")
 
 
 __all__ = [

@@ -17,10 +17,11 @@ import json
 import os
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from pathlib import Path
 
 from m3pdsl.bench.generate import FAMILIES, FILES
+from m3pdsl.bench.parallel import map_unordered
 
 ORACLE_TIME_LIMIT = 60.0
 
@@ -137,46 +138,9 @@ def run_oracle(
     recs = load_samples(bench_dir, split)
     args = [(r, time_limit, programs) for r in recs]
     results: dict[str, dict] = {}
-    for res in _map(args, workers, progress):
+    for res in map_unordered(_check, args, workers, progress, "oracle"):
         results[res["id"]] = res
     return [results[r["id"]] for r in recs]
-
-
-def _map(args: list, workers: int, progress: bool) -> Iterable[dict]:
-    from contextlib import nullcontext
-
-    bar = nullcontext()
-    if progress and args:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-        bar = Progress(
-            "[progress.description]{task.description}",
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-        )
-    with bar as p:
-        job = p.add_task("oracle", total=len(args)) if p is not None else None
-        if workers <= 1:
-            for a in args:
-                res = _check(a)
-                if p is not None:
-                    p.advance(job)
-                yield res
-            return
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        from m3pdsl.backends.base import quiet_highs_banner
-
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=quiet_highs_banner
-        ) as pool:
-            for fut in as_completed([pool.submit(_check, a) for a in args]):
-                if p is not None:
-                    p.advance(job)
-                yield fut.result()
 
 
 def oracle_table(results: list[dict]) -> str:
