@@ -4,7 +4,8 @@ Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad us
 that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
 3 infeasible, 4 time limit without a solution, 5 a solution that fails verification, 6 solver
 error or a mission this build cannot lower; `run-python` uses the same codes for a program.
-`eval` exits 0 when its run completes, whatever the scores, and 2 on bad usage.
+`eval` exits 0 when its run completes, whatever the scores, and 2 on bad usage; so does
+`compare`, whatever the difference.
 """
 
 from __future__ import annotations
@@ -423,6 +424,28 @@ def cmd_eval(args) -> int:
     return EXIT_OK
 
 
+def cmd_compare(args) -> int:
+    from m3pdsl.evaluate.compare import compare, text
+
+    docs = []
+    for path in (args.a, args.b):
+        raw, _ = _read(path)
+        try:
+            docs.append(json.loads(raw))
+        except json.JSONDecodeError as err:
+            raise _Usage(f"{path}: not JSON ({err.msg}, line {err.lineno})") from None
+    try:
+        result = compare(docs[0], docs[1], args.scope)
+    except (ValueError, KeyError, TypeError) as err:
+        what = err.args[0] if isinstance(err, ValueError) else f"no field {err}"
+        raise _Usage(f"cannot compare {args.a} and {args.b}: {what}") from None
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(text(result, (f"A ({args.a})", f"B ({args.b})")), end="")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="m3p",
@@ -584,6 +607,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="eval_results", metavar="DIR", help="output folder")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser(
+        "compare",
+        help="is B better than A? two evaluations of the same samples, with standard errors",
+        description="Compare two evaluations of the same samples (the results.json of m3p eval, "
+        "one run or several sampled ones, or training.demo_cpu's eval_*.json): each side's SR "
+        "over its runs, the difference with the standard error from the runs' spread, and per "
+        "sample: how many got better and worse, the mean per-sample difference and its "
+        "standard error. A difference at least two standard errors from 0 is called resolved.",
+        epilog="exit status: 0 compared (whatever the difference), 2 an unreadable file or "
+        "evaluations of different samples",
+    )
+    p.add_argument("a", metavar="A", help="the baseline's results.json")
+    p.add_argument("b", metavar="B", help="the candidate's results.json")
+    p.add_argument(
+        "--scope",
+        choices=("single_modal", "multi_modal", "all"),
+        default="single_modal",
+        help="which samples (default single_modal)",
+    )
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("solvers", help="list the solvers this machine has and what each can do")
     p.add_argument("--format", choices=("text", "json"), default="text")
