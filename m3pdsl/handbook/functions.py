@@ -374,11 +374,9 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     name = s.fresh(kind)
     L = lengths.size
     m = s.model
-    tri = ik.sector_triangles(facets)
-    ubox = np.abs(tri).reshape(-1, 2).max(axis=0)
     group = s.counts()
     with s.placed(PHASES["agent"], group, ROLES["chain"]):
-        P, U, Z, Q = _chain_variables(s, name, lengths, facets, K, lo, hi, ubox)
+        P, U, Z, Q = ik.chain_variables(m, name, L, facets, K, lo, hi)
     with s.placed(PHASES["agent"], group, ROLES["rotation"]):
         W = m.add_vars(f"{name}.W", (L, facets, 3), lb=0.0, ub=1.0)
     chain = ik.Chain(P, U, Z, None, Q, W, tuple(float(x) for x in lengths), K, facets)  # type: ignore[arg-type]
@@ -394,35 +392,6 @@ def _init_chain(kind: str, link_lengths: Any, n_poly: int, num_intermediate: int
     agent = Agent(name, kind, var_dict, data)
     s.add_agent(agent, [blk for blk in (P, U, Z, Q, W) if blk is not None])
     return agent, pivots, rotations, collision, var_dict
-
-
-def _chain_variables(s: Session, name: str, lengths, facets: int, K: int, lo, hi, ubox):
-    L = lengths.size
-    m = s.model
-    P = m.add_vars(
-        f"{name}.P",
-        (L + 1, 2),
-        lb=np.broadcast_to(lo, (L + 1, 2)),
-        ub=np.broadcast_to(hi, (L + 1, 2)),
-        quantity=f"{name}.pivots",
-    )
-    U = m.add_vars(
-        f"{name}.U",
-        (L, 2),
-        lb=np.broadcast_to(-ubox, (L, 2)),
-        ub=np.broadcast_to(ubox, (L, 2)),
-        quantity=f"{name}.directions",
-    )
-    Z = m.add_vars(f"{name}.Z", (L, facets), kind="binary", quantity=f"{name}.sectors")
-    Q = None
-    if K:
-        Q = m.add_vars(
-            f"{name}.Q",
-            (L, K, 2),
-            lb=np.broadcast_to(lo, (L, K, 2)),
-            ub=np.broadcast_to(hi, (L, K, 2)),
-        )
-    return P, U, Z, Q
 
 
 @api

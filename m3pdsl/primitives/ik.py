@@ -183,30 +183,7 @@ def add_chain(
     R = len(regions)
 
     tri = sector_triangles(n)
-    ubox = np.abs(tri).reshape(-1, 2).max(axis=0)
-    P = model.add_vars(
-        f"{name}.P",
-        (L + 1, 2),
-        lb=np.broadcast_to(lo, (L + 1, 2)),
-        ub=np.broadcast_to(hi, (L + 1, 2)),
-        quantity=f"{name}.pivots",
-    )
-    U = model.add_vars(
-        f"{name}.U",
-        (L, 2),
-        lb=np.broadcast_to(-ubox, (L, 2)),
-        ub=np.broadcast_to(ubox, (L, 2)),
-        quantity=f"{name}.directions",
-    )
-    Z = model.add_vars(f"{name}.Z", (L, n), kind="binary", quantity=f"{name}.sectors")
-    Q = None
-    if K:
-        Q = model.add_vars(
-            f"{name}.Q",
-            (L, K, 2),
-            lb=np.broadcast_to(lo, (L, K, 2)),
-            ub=np.broadcast_to(hi, (L, K, 2)),
-        )
+    P, U, Z, Q = chain_variables(model, name, L, n, K, lo, hi)
     H = model.add_vars(f"{name}.H", (L * (K + 1), R), kind="binary", quantity=f"{name}.regions")
     W = None
     if rotation == "hull":
@@ -231,6 +208,38 @@ def add_chain(
     add_subsegment_membership(model, f"{name}.member", chain, regions, lo, hi, margin, big_m)
     model.log_call("add_collision_free_constraints")
     return chain
+
+
+def chain_variables(model: FlatModel, name: str, links: int, facets: int, samples: int, lo, hi):
+    """The variables of a chain of `links` links: pivots P (inside the box `[lo, hi]`), relaxed
+    link directions U (inside the box of the `facets`-gon's sector triangles), the sector
+    binaries Z, and the `samples` interior points of each link Q (None for 0)."""
+    L, K = links, samples
+    ubox = np.abs(sector_triangles(facets)).reshape(-1, 2).max(axis=0)
+    P = model.add_vars(
+        f"{name}.P",
+        (L + 1, 2),
+        lb=np.broadcast_to(lo, (L + 1, 2)),
+        ub=np.broadcast_to(hi, (L + 1, 2)),
+        quantity=f"{name}.pivots",
+    )
+    U = model.add_vars(
+        f"{name}.U",
+        (L, 2),
+        lb=np.broadcast_to(-ubox, (L, 2)),
+        ub=np.broadcast_to(ubox, (L, 2)),
+        quantity=f"{name}.directions",
+    )
+    Z = model.add_vars(f"{name}.Z", (L, facets), kind="binary", quantity=f"{name}.sectors")
+    Q = None
+    if K:
+        Q = model.add_vars(
+            f"{name}.Q",
+            (L, K, 2),
+            lb=np.broadcast_to(lo, (L, K, 2)),
+            ub=np.broadcast_to(hi, (L, K, 2)),
+        )
+    return P, U, Z, Q
 
 
 def arc_lengths(links: Sequence[float], samples: int) -> np.ndarray:
