@@ -442,7 +442,7 @@ def cmd_compare(args) -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(text(result, (f"A ({args.a})", f"B ({args.b})")), end="")
+        print(text(result, (args.a, args.b)), end="")
     return EXIT_OK
 
 

@@ -122,28 +122,32 @@ def _pm(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
-def text(result: dict[str, Any], names: tuple[str, str] = ("A", "B")) -> str:
-    """A short plain-text account of `compare`'s result."""
+def text(result: dict[str, Any], names: tuple[str, str] = ("", "")) -> str:
+    """A short plain-text account of `compare`'s result; `names` (the files, say) label A and
+    B."""
     a, b, runs, pr = result["a"], result["b"], result["runs"], result["prompts"]
 
-    def side(name: str, s: dict) -> str:
+    def side(label: str, name: str, s: dict) -> str:
         spread = f" ± {s['sr_std']:.2f}" if s["sr_std"] is not None else ""
-        return f"  {name}: SR {s['sr']:.2f}{spread} over {s['runs']} run(s)"
+        named = f" ({name})" if name else ""
+        return f"  {label}{named}: SR {s['sr']:.2f}{spread} over {s['runs']} run(s)"
 
-    def verdict(z: float | None) -> str:
-        if z is None:
-            return "no standard error (one run on a side)"
+    def verdict(z: float | None, se: float | None, none: str) -> str:
+        if se is None:
+            return f"no standard error ({none})"
+        if z is None:  # a standard error of 0: every run, or every sample, the same
+            return "no difference to judge"
         return "resolved (|z| >= 2)" if abs(z) >= 2 else "not resolved (|z| < 2)"
 
     lines = [
         f"{result['scope'].replace('_', '-')} SR, {result['samples']} samples",
-        side(names[0], a),
-        side(names[1], b),
-        f"over the runs:    {names[1]} - {names[0]} = {runs['diff']:+.2f}, standard error "
-        f"{_pm(runs['se'])}, z {_pm(runs['z'])}: {verdict(runs['z'])}",
+        side("A", names[0], a),
+        side("B", names[1], b),
+        f"over the runs:    B - A = {runs['diff']:+.2f}, standard error {_pm(runs['se'])}, "
+        f"z {_pm(runs['z'])}: {verdict(runs['z'], runs['se'], 'one run on a side')}",
         f"over the prompts: {pr['better']} better, {pr['worse']} worse, {pr['same']} the same; "
         f"mean {pr['diff']:+.2f}, standard error {_pm(pr['se'])}, z {_pm(pr['z'])}: "
-        f"{verdict(pr['z'])}",
+        f"{verdict(pr['z'], pr['se'], 'one sample')}",
     ]
     return "\n".join(lines) + "\n"
 

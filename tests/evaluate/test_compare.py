@@ -68,6 +68,8 @@ def test_single_runs_have_no_standard_error_over_runs():
     assert res["a"]["sr_std"] is None and res["runs"]["se"] is None and res["runs"]["z"] is None
     assert res["prompts"]["better"] == 2 and res["prompts"]["diff"] == 20.0
     assert "no standard error" in text(res)
+    same = compare(_doc([3]), _doc([3]))  # no sample moved: nothing to judge
+    assert same["prompts"]["se"] == 0.0 and "no difference to judge" in text(same)
 
 
 def test_evaluations_of_other_samples_are_refused():
