@@ -8,6 +8,7 @@ import math
 from statistics import stdev
 
 import pytest
+from scored import scored
 
 from m3pdsl.bench.oracle import load_samples
 from m3pdsl.evaluate.compare import compare, text
@@ -17,18 +18,7 @@ from m3pdsl.evaluate.metrics import compute_metrics
 
 
 def _rec(i: int, ok: bool, fam: str = "uav") -> dict:
-    """A scored record as the harness writes one."""
-    return {"id": f"{fam}-{i}", "family": fam, "modal": "single", "expected": "solved"} | {
-        "api": 1.0,
-        "exec": True,
-        "correct": ok,
-        "format": True,
-        "traj_ok": ok,
-        "semantic_ok": True,
-        "collision_free": True,
-        "path_length_ratio": None,
-        "failure": None if ok else "semantic",
-    }
+    return scored(fam, "single", ok, name=f"{fam}-{i}")
 
 
 def _doc(rights: list[int], n: int = 10) -> dict:

@@ -14,6 +14,7 @@ import urllib.error
 import urllib.request
 
 import pytest
+from scored import scored
 
 from m3pdsl.bench.oracle import load_samples
 from m3pdsl.evaluate.generators import (
@@ -307,27 +308,8 @@ def test_a_looping_answer_scores_zero_and_the_run_goes_on(small_bench, pool):
 # metrics and (e) the command line
 
 
-def _scored(fam: str, modal: str, ok: bool, name: str = "", path_length_ratio=None) -> dict:
-    """A scored record as the harness writes one: every figure full, `ok` for SR."""
-    return {
-        "id": name or f"{fam}-{ok}",
-        "family": fam,
-        "modal": modal,
-        "expected": "solved",
-        "api": 1.0,
-        "exec": True,
-        "correct": ok,
-        "format": True,
-        "traj_ok": ok,
-        "semantic_ok": True,
-        "collision_free": True,
-        "path_length_ratio": path_length_ratio,
-        "failure": None if ok else "semantic",
-    }
-
-
 def test_single_and_multi_modal_figures_are_macro_averages():
-    rec = _scored
+    rec = scored
     records = [rec("uav", "single", True)] * 3 + [rec("ik", "single", False)]
     records += [rec("multi-uav", "multi", True)]
     m = compute_metrics(records)
@@ -354,7 +336,7 @@ def test_single_and_multi_modal_figures_are_macro_averages():
 
 def test_runs_of_one_evaluation_average_with_their_spread():
     def rec(i, ok):
-        return _scored("uav", "single", ok, name=f"uav-{i}", path_length_ratio=1.0 + i)
+        return scored("uav", "single", ok, name=f"uav-{i}", path_length_ratio=1.0 + i)
 
     runs = [
         compute_metrics([rec(0, True), rec(1, True), rec(2, False), rec(3, False)]),
