@@ -29,6 +29,8 @@ SCOPES = ("single_modal", "multi_modal", "all")
 
 def _runs(doc: dict) -> list[dict]:
     """(metrics, records) of each run of an evaluation document, as dicts."""
+    if not isinstance(doc, dict):
+        raise ValueError("not an evaluation document: it is not a JSON object")
     if doc.get("runs"):
         return [{"metrics": r["metrics"], "records": r["records"]} for r in doc["runs"]]
     if "metrics" not in doc or "records" not in doc:

@@ -104,5 +104,8 @@ def test_the_cli_compares_two_real_evaluations(small_bench, tmp_path, capsys):
     bad.write_text("{")
     assert main(["compare", str(bad), str(paths["oracle"])]) == 2
     assert "not JSON" in capsys.readouterr().err
+    bad.write_text("[]")
+    assert main(["compare", str(bad), str(paths["oracle"])]) == 2
+    assert "not an evaluation document" in capsys.readouterr().err
     assert main(["compare", str(tmp_path / "missing.json"), str(paths["oracle"])]) == 2
     assert "cannot read" in capsys.readouterr().err
