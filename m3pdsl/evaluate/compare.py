@@ -14,7 +14,8 @@ sampled ones: `m3pdsl.evaluate.harness.evaluate_runs`), or the `eval_*.json` of
   family). This says whether the difference is spread over many samples or rests on a few,
   which is what carries over to other samples.
 
-A difference is "resolved" here when it is at least two standard errors from 0 (`z >= 2`).
+A difference is "resolved" here when it is at least two standard errors from 0, either way
+(`|z| >= 2`).
 """
 
 from __future__ import annotations
@@ -39,12 +40,11 @@ def _runs(doc: dict) -> list[dict]:
 
 
 def _in_scope(record: dict, scope: str) -> bool:
-    from m3pdsl.bench.generate import SINGLE_MODAL
+    from m3pdsl.evaluate.metrics import record_modal
 
     if scope == "all":
         return True
-    single = record.get("modal") or ("single" if record["family"] in SINGLE_MODAL else "multi")
-    return (single == "single") == (scope == "single_modal")
+    return (record_modal(record) == "single") == (scope == "single_modal")
 
 
 def _pass_rates(runs: Sequence[dict], scope: str) -> dict[str, float]:
@@ -84,10 +84,11 @@ def compare(a: dict, b: dict, scope: str = "single_modal") -> dict[str, Any]:
             f"{only_b[:3]}): evaluate both on the same bench split, families and limit"
         )
     sa, sb = _side(runs_a, scope), _side(runs_b, scope)
-    diff = sb["sr"] - sa["sr"]
+    diff = mean(sb["sr_runs"]) - mean(sa["sr_runs"])
     se = None
-    if sa["sr_std"] is not None and sb["sr_std"] is not None:
-        se = math.sqrt(sa["sr_std"] ** 2 / sa["runs"] + sb["sr_std"] ** 2 / sb["runs"])
+    if sa["runs"] > 1 and sb["runs"] > 1:  # from the runs' SRs, not the rounded std
+        va, vb = stdev(sa["sr_runs"]) ** 2, stdev(sb["sr_runs"]) ** 2
+        se = math.sqrt(va / sa["runs"] + vb / sb["runs"])
     ids = sorted(rates_a)
     d = [100.0 * (rates_b[i] - rates_a[i]) for i in ids]
     se_p = stdev(d) / math.sqrt(len(d)) if len(d) > 1 else None

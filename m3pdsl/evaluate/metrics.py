@@ -102,10 +102,18 @@ def failure_taxonomy(records: list[dict]) -> dict[str, Any]:
     }
 
 
+def record_modal(record: dict) -> str:
+    """A scored record's modality, "single" or "multi": its own `modal` field, or else its
+    family's (records written before the field existed have only the family)."""
+    from m3pdsl.bench.generate import SINGLE_MODAL
+
+    return record.get("modal") or ("single" if record["family"] in SINGLE_MODAL else "multi")
+
+
 def compute_metrics(records: list[dict]) -> dict[str, Any]:
     """Per family (in the bench's family order), single/multi macro averages, all (pooled), the
     failure taxonomy overall and per family, and the generation bookkeeping."""
-    from m3pdsl.bench.generate import FAMILIES, SINGLE_MODAL
+    from m3pdsl.bench.generate import FAMILIES
 
     fams = [f for f in FAMILIES if any(r["family"] == f for r in records)]
     fams += sorted({r["family"] for r in records} - set(fams))
@@ -113,7 +121,7 @@ def compute_metrics(records: list[dict]) -> dict[str, Any]:
     for f in fams:
         rows = [r for r in records if r["family"] == f]
         g = group_metrics(rows)
-        g["modal"] = rows[0].get("modal") or ("single" if f in SINGLE_MODAL else "multi")
+        g["modal"] = record_modal(rows[0])
         g["failures"] = failure_taxonomy(rows)["counts"]
         per_family[f] = g
     single = [g for g in per_family.values() if g["modal"] == "single"]

@@ -52,6 +52,15 @@ def test_the_difference_over_runs_and_over_prompts():
     assert "+10.00" in out and "not resolved" in out and "2 better, 0 worse" in out
 
 
+def test_the_standard_error_comes_from_the_runs_not_the_rounded_spread():
+    # SR 14.29, 28.57, 28.57 against 28.57, 42.86 (7 samples): the two-decimal stds give 8.58
+    res = compare(_doc([1, 2, 2], n=7), _doc([2, 3], n=7))
+    sa, sb = res["a"]["sr_runs"], res["b"]["sr_runs"]
+    se = math.sqrt(stdev(sa) ** 2 / 3 + stdev(sb) ** 2 / 2)
+    assert res["runs"]["se"] == round(se, 2) == 8.59
+    assert res["runs"]["diff"] == round(sum(sb) / 2 - sum(sa) / 3, 2)
+
+
 def test_single_runs_have_no_standard_error_over_runs():
     a = {k: v for k, v in _doc([3]).items() if k != "runs"}  # one greedy run: no "runs"
     res = compare(a, _doc([5]))
