@@ -123,6 +123,8 @@ def _label(name: str, a) -> str:
         )
     if a.placeholders and name in ("warmup", "sft", "grpo"):
         label += "; the instruction's numbers as placeholder tokens"
+    if a.bf16 and name in ("warmup", "sft"):
+        label += "; bf16 autocast"
     return label
 
 
@@ -225,6 +227,14 @@ def build_parser() -> argparse.ArgumentParser:
         "rewards put the numbers back before scoring (default: on)",
     )
     p.add_argument("--warmup-batch", type=int, default=4)
+    p.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="bf16 autocast in the supervised stages (warm-up and SFT; the weights and the "
+        "optimizer stay fp32): faster where the CPU computes in bf16 natively (AVX-512 BF16, "
+        "AMX), slower where it does not (default: off, fp32)",
+    )
     p.add_argument("--sft-epochs", type=float, default=1.0)
     p.add_argument("--sft-lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=8)
@@ -412,6 +422,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             max_length=seq_len,
             logging_steps=20,
             seed=a.seed,
+            bf16=a.bf16,
             # batches of like lengths: less padding, the same samples each epoch
             train_sampling_strategy="group_by_length",
         )
@@ -429,6 +440,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             max_length=seq_len,
             logging_steps=5,
             seed=a.seed,
+            bf16=a.bf16,
         )
 
     def grpo_stage(path: Path) -> dict:

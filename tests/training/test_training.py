@@ -625,3 +625,26 @@ def test_the_cpu_demo_seed_draws_another_initial_model(small_bench, tmp_path):
     assert any(not (w0[k] == w1[k]).all() for k in w0 if w0[k].dim() == 2)
     with pytest.raises(SystemExit):
         main([*args, "--out", str(tmp_path / "s0"), "--seed", "1"])
+
+
+def test_the_cpu_demo_trains_under_bf16_autocast_with_fp32_weights(small_bench, tmp_path):
+    """`--bf16`: the supervised stages run under bf16 autocast (TrainingArguments' bf16 on the
+    CPU), the label says so, and the checkpoints keep fp32 weights that moved."""
+    import torch
+    from safetensors.torch import load_file
+
+    from training.demo_cpu import main
+
+    out = tmp_path / "bf16"
+    args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl", "--size", "test"]
+    args += ["--vocab-size", "512", "--families", "footstep", "finger-selection"]
+    args += ["--warmup-epochs", "3", "--stages", "tokenizer", "warmup", "sft", "--bf16"]
+    assert main(args) == 0
+    for stage in ("warmup", "sft"):
+        info = json.loads((out / "dsl" / stage / "training_info.json").read_text())
+        assert info["config"]["bf16"] is True and info["label"].endswith("bf16 autocast")
+        assert math.isfinite(info["train_loss"]) and info["steps"] > 0
+    w0 = load_file(str(out / "base" / "model.safetensors"))
+    w1 = load_file(str(out / "dsl" / "warmup" / "model.safetensors"))
+    assert {t.dtype for t in w1.values()} == {torch.float32}
+    assert any(not torch.equal(w0[k], w1[k]) for k in w0)
