@@ -45,6 +45,18 @@ def lora_config(r: int = LORA_R, alpha: int = LORA_ALPHA, dropout: float = LORA_
     )
 
 
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes in bf16 natively (AVX-512 BF16 or AMX tiles), where bf16
+    autocast speeds a tiny model's training up; without them it slows it down."""
+    import torch
+
+    for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"):
+        probe = getattr(torch.cpu, name, None)  # private probes; absent: assume no
+        if probe is not None and probe():
+            return True
+    return False
+
+
 def has_cuda() -> bool:
     import torch
 
@@ -53,7 +65,8 @@ def has_cuda() -> bool:
 
 def precision_kwargs() -> dict[str, Any]:
     """bf16 where the GPU has it (the paper's precision), fp32 on the CPU: bf16 autocast on a
-    CPU is slower than fp32 for tiny models. TRL turns gradient checkpointing on by default
+    CPU without native bf16 is slower than fp32 for tiny models (the CPU demo asks for it
+    where `cpu_has_native_bf16`; a caller's `bf16=True` override does the same). TRL turns gradient checkpointing on by default
     (an 8B model needs it on one GPU); a tiny model on the CPU only pays its recomputation."""
     import torch
 
@@ -193,6 +206,7 @@ __all__ = [
     "CpuClock",
     "absolute_name",
     "adapter_base",
+    "cpu_has_native_bf16",
     "has_cuda",
     "is_adapter_dir",
     "load_model",

@@ -38,10 +38,11 @@ What differs from the paper, and why: the prompt is the short one (the instructi
 states every number; the system prompt and the ENVIRONMENT block would triple the sequence for
 a model that cannot use them); learning rates are a tiny model's (3e-3 for the warm-up, 1e-3 for
 the LoRA SFT, `--grpo-lr` 2e-4 for GRPO's LoRA; the paper's 2e-4 and 2e-6 are for LoRA on a
-pretrained 8B); GRPO runs `--grpo-steps` steps, not 800, of 2 prompts x 4 generations; fp32, not
-bf16. Evaluation decodes greedily by default; `--eval-temperature 0.6 --eval-runs 3` is the
-paper's protocol (three sampled runs, SR their mean ± standard deviation). It uses the harness
-of `m3pdsl.evaluate`.
+pretrained 8B); GRPO runs `--grpo-steps` steps, not 800, of 2 prompts x 4 generations; the
+warm-up and SFT run under bf16 autocast where the CPU computes bf16 natively (`--bf16`; fp32
+elsewhere and with `--no-bf16`), GRPO in fp32. Evaluation decodes greedily by default;
+`--eval-temperature 0.6 --eval-runs 3` is the paper's protocol (three sampled runs, SR their
+mean ± standard deviation). It uses the harness of `m3pdsl.evaluate`.
 
 CPU time is that of this process and its finished children (the reward and evaluation pools'
 workers, closed after each stage), per stage; the tokenizer's is counted in each format's
@@ -230,10 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--bf16",
         action=argparse.BooleanOptionalAction,
-        default=False,
+        default=None,
         help="bf16 autocast in the supervised stages (warm-up and SFT; the weights and the "
         "optimizer stay fp32): faster where the CPU computes in bf16 natively (AVX-512 BF16, "
-        "AMX), slower where it does not (default: off, fp32)",
+        "AMX), slower where it does not (default: on where it does; --no-bf16 is fp32)",
     )
     p.add_argument("--sft-epochs", type=float, default=1.0)
     p.add_argument("--sft-lr", type=float, default=1e-3)
@@ -650,6 +651,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     a = parser.parse_args(argv)
+    if a.bf16 is None:
+        from training.common import cpu_has_native_bf16
+
+        a.bf16 = cpu_has_native_bf16()
     if a.reword and not a.augment:
         a.reword = False  # it rewrites the variants' instructions: no variants, nothing to do
     if a.placeholders and a.copy_share:
@@ -680,7 +685,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     _log(
         f"{len(train)} grpo-split samples ({len(sft)} of them the sft split), "
-        f"{len(evals)} eval samples; formats {', '.join(a.formats)}; size {a.size}"
+        f"{len(evals)} eval samples; formats {', '.join(a.formats)}; size {a.size}; "
+        f"warm-up and SFT in {'bf16 autocast' if a.bf16 else 'fp32'}"
     )
     base = out / "base"
     tok_cpu = 0.0

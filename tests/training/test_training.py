@@ -560,6 +560,7 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     """`training.demo_cpu` with its defaults (placeholders, reworded augmented warm-up) and
     GRPO on fresh variants without min-p, cut down to a few steps: every stage runs and the
     table's numbers come from real evaluations."""
+    from training.common import cpu_has_native_bf16
     from training.demo_cpu import main
 
     out = tmp_path / "demo"
@@ -573,6 +574,8 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     rec = doc["summary"]["dsl"]
     assert rec["n_eval"] == 2 and 0.0 <= rec["sr_single_grpo"] <= 100.0
     assert doc["settings"]["placeholders"] and doc["settings"]["reword"]
+    # bf16 autocast by default where the CPU computes bf16 natively, fp32 elsewhere
+    assert doc["settings"]["bf16"] is cpu_has_native_bf16()
     assert json.loads((out / "dsl" / "eval_grpo.json").read_text())["records"]
     grpo = json.loads((out / "dsl" / "grpo" / "training_info.json").read_text())
     assert grpo["config"]["min_p"] == 0.0 and "fresh variants" in grpo["label"]
