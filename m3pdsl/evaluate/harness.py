@@ -111,11 +111,13 @@ def evaluate(
     scorer = ThreadPoolExecutor(1, thread_name_prefix="m3p-score")
     pending: list[tuple[Future, list[Key], list[Key], list[Answer]]] = []
     known = scores if scores is not None else {}
+    scored_now: set[Key] = set()  # scored by this call; the others were taken from `scores`
 
     def collect(done: tuple[Future, list[Key], list[Key], list[Answer]]) -> None:
         fut, fresh, keys, answers = done
         for key, score in zip(fresh, fut.result(), strict=True):
             known[key] = score
+            scored_now.add(key)
         records.extend(_record(known[k], a) for k, a in zip(keys, answers, strict=True))
         if bars:
             bars[1].update(len(answers))
@@ -169,7 +171,11 @@ def evaluate(
     metrics["time_s"] = {
         "total": round(time.perf_counter() - t0, 2),
         "generation": round(gen_s, 2),
-        "scoring_mean": round(sum(r["time_s"] for r in records) / max(1, len(records)), 3),
+        # over the answers scored here: a reused score's time was spent by an earlier call
+        "scoring_mean": round(
+            sum(known[k]["time_s"] for k in scored_now) / max(1, len(scored_now)), 3
+        ),
+        "reused": len(records) - len(scored_now),
     }
     errors = metrics["generation"]["errors"]
     if errors:

@@ -88,7 +88,8 @@ def markdown(result) -> str:
     if t:
         lines.append(
             f"Time: {t.get('total')} s in all, {t.get('generation')} s generating, "
-            f"{t.get('scoring_mean')} s scoring per answer (mean)."
+            f"{t.get('scoring_mean')} s scoring per answer scored (mean)"
+            + (f"; scores reused from an earlier run: {t['reused']:g}." if t.get("reused") else ".")
         )
     for w in data.get("warnings") or []:
         lines += ["", f"**Warning:** {w}"]

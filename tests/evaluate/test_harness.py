@@ -121,6 +121,9 @@ def test_an_answer_scored_before_is_not_scored_again(eval_samples, pool):
     again = evaluate(two, OracleGenerator("dsl"), "dsl", progress=False, pool=pool, scores=scores)
     # not solved again: the same scores, down to the time each scoring took
     assert [r["time_s"] for r in again.records] == [r["time_s"] for r in first.records]
+    # ... and not counted as this call's scoring time
+    assert first.metrics["time_s"]["reused"] == 0 and first.metrics["time_s"]["scoring_mean"] > 0
+    assert again.metrics["time_s"]["reused"] == 2 and again.metrics["time_s"]["scoring_mean"] == 0
     assert [r["correct"] for r in again.records] == [True, True]
     other = evaluate(
         two, FixedGenerator(["mission", "mission"]), "dsl", progress=False, pool=pool, scores=scores
