@@ -187,7 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=52.0,
         help="warm-up epochs for the mission language (52 took 51.6 CPU-min for SR 52.8%% "
         "after SFT on one machine, 38.7 for 45.4%% on a second, 59.5 and 62.8 for 45.4%% and "
-        "46.2%% (two seeds) on a third; 40 took 40.7 for 44.5%%)",
+        "46.2%% (two seeds, fp32) on a third, where bf16 autocast made it 57.4 for 50.0%%; 40 "
+        "took 40.7 for 44.5%%)",
     )
     p.add_argument(
         "--python-warmup-epochs",
