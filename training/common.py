@@ -66,8 +66,9 @@ def has_cuda() -> bool:
 def precision_kwargs() -> dict[str, Any]:
     """bf16 where the GPU has it (the paper's precision), fp32 on the CPU: bf16 autocast on a
     CPU without native bf16 is slower than fp32 for tiny models (the CPU demo asks for it
-    where `cpu_has_native_bf16`; a caller's `bf16=True` override does the same). TRL turns gradient checkpointing on by default
-    (an 8B model needs it on one GPU); a tiny model on the CPU only pays its recomputation."""
+    where `cpu_has_native_bf16`, with a `bf16=True` override). TRL turns gradient
+    checkpointing on by default (an 8B model needs it on one GPU); a tiny model on the CPU
+    only pays its recomputation."""
     import torch
 
     if torch.cuda.is_available():

@@ -652,10 +652,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     a = parser.parse_args(argv)
-    if a.bf16 is None:
-        from training.common import cpu_has_native_bf16
+    if a.bf16 is None:  # on a GPU, its own choice; on the CPU, where it computes bf16
+        from training.common import cpu_has_native_bf16, has_cuda, precision_kwargs
 
-        a.bf16 = cpu_has_native_bf16()
+        a.bf16 = precision_kwargs()["bf16"] if has_cuda() else cpu_has_native_bf16()
     if a.reword and not a.augment:
         a.reword = False  # it rewrites the variants' instructions: no variants, nothing to do
     if a.placeholders and a.copy_share:
