@@ -193,6 +193,74 @@ class CpuClock:
         return time.perf_counter() - self.wall0
 
 
+@dataclass
+class CpuBudget:
+    """A training budget in CPU seconds, counted by a `CpuClock` from when the budget is made
+    (so what a stage does before training, such as building its data, is spent too).
+
+    `lr_factor` is the learning-rate multiplier at the share of the budget spent since
+    training began: a linear rise over the first `warmup` of it, then a linear fall to 0 where
+    the budget ends. That is transformers' "linear" schedule (the paper's) laid over CPU time
+    instead of steps: a faster machine trains more steps in the same minutes, and every
+    machine ends its schedule when the budget ends. `spent` says when to stop."""
+
+    seconds: float
+    warmup: float = 0.1
+    clock: CpuClock = field(default_factory=CpuClock.start)
+    begin_s: float | None = None  # the clock when training asked for its first rate
+
+    def __post_init__(self) -> None:
+        if not self.seconds > 0:
+            raise ValueError(f"a CPU budget must be positive, got {self.seconds} s")
+        if not 0 <= self.warmup < 1:
+            raise ValueError(f"the warm-up share must be in [0, 1), got {self.warmup}")
+
+    def spent(self) -> bool:
+        return self.clock.cpu_s() >= self.seconds
+
+    def progress(self) -> float:
+        """The share of the budget left at training's start that is spent now, in [0, 1]."""
+        now = self.clock.cpu_s()
+        if self.begin_s is None:
+            self.begin_s = now
+        span = self.seconds - self.begin_s
+        return 1.0 if span <= 0 else min(1.0, max(0.0, (now - self.begin_s) / span))
+
+    def lr_factor(self, _step: int = 0) -> float:
+        """The learning-rate multiplier now (a `LambdaLR` lambda: the step is not used)."""
+        p = self.progress()
+        if p < self.warmup:
+            return p / self.warmup
+        return max(0.0, (1.0 - p) / (1.0 - self.warmup))
+
+
+def budgeted(trainer_cls: type, budget: CpuBudget) -> type:
+    """`trainer_cls` (a transformers `Trainer`, TRL's included) whose learning rate follows
+    `budget` (`CpuBudget.lr_factor`, in place of `lr_scheduler_type`) and whose training stops
+    after the step that spends it; the epochs or `max_steps` it is given are the most it trains."""
+    import torch
+    from transformers import TrainerCallback
+
+    class _StopWhenSpent(TrainerCallback):
+        def on_step_end(self, args, state, control, **kwargs):
+            if budget.spent():
+                control.should_training_stop = True
+
+    class Budgeted(trainer_cls):
+        def __init__(self, *args, callbacks=None, **kwargs):
+            super().__init__(*args, callbacks=[*(callbacks or []), _StopWhenSpent()], **kwargs)
+
+        def create_scheduler(self, num_training_steps, optimizer=None):
+            if self.lr_scheduler is None:
+                self.lr_scheduler = torch.optim.lr_scheduler.LambdaLR(
+                    optimizer or self.optimizer, budget.lr_factor
+                )
+            return self.lr_scheduler
+
+    Budgeted.__name__ = Budgeted.__qualname__ = f"Budgeted{trainer_cls.__name__}"
+    return Budgeted
+
+
 def write_info(out_dir: str | os.PathLike, info: dict) -> None:
     """`training_info.json` beside a checkpoint: the settings and the measured numbers."""
     Path(out_dir).mkdir(parents=True, exist_ok=True)
@@ -204,9 +272,11 @@ __all__ = [
     "LORA_DROPOUT",
     "LORA_R",
     "LORA_TARGETS",
+    "CpuBudget",
     "CpuClock",
     "absolute_name",
     "adapter_base",
+    "budgeted",
     "cpu_has_native_bf16",
     "has_cuda",
     "is_adapter_dir",

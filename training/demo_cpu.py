@@ -70,7 +70,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from training.common import CpuClock, write_info
+from training.common import CpuBudget, CpuClock, write_info
 
 SINGLE_MODAL = ("uav", "ik", "footstep", "finger-selection", "grasp")
 
@@ -124,6 +124,11 @@ def _label(name: str, a) -> str:
         )
     if a.placeholders and name in ("warmup", "sft", "grpo"):
         label += "; the instruction's numbers as placeholder tokens"
+    if name == "warmup" and a.warmup_budget is not None:
+        label += (
+            f"; {a.warmup_budget:g} CPU-minutes (the epochs at most), the learning rate "
+            "rising and falling over the minutes"
+        )
     if a.bf16 and name in ("warmup", "sft"):
         label += "; bf16 autocast"
     return label
@@ -196,6 +201,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=12.0,
         help="warm-up epochs for python (a program is several times a mission's tokens: with "
         "placeholders, 12 epochs took 31.5 CPU-min where the missions' 52 took 51.6)",
+    )
+    p.add_argument(
+        "--warmup-budget",
+        type=float,
+        default=None,
+        metavar="CPU_MIN",
+        help="give each format's warm-up this many CPU-minutes (building its data included): "
+        "the learning rate rises and falls over them instead of over the steps, and training "
+        "stops when they are spent, so a faster machine trains more steps, and both formats "
+        "get the same minutes; --warmup-epochs (--python-warmup-epochs) is then the most it "
+        "trains (default: no budget, the epochs alone)",
     )
     p.add_argument("--warmup-lr", type=float, default=3e-3)
     p.add_argument(
@@ -397,6 +413,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
         _log(f"{fmt}: {name} done: {info['stage_cpu_s'] / 60:.1f} CPU-min")
 
     def warmup(path: Path) -> dict:
+        budget = None if a.warmup_budget is None else CpuBudget(a.warmup_budget * 60)
         epochs = a.warmup_epochs if fmt == "dsl" else a.python_warmup_epochs
         rows = train
         if a.augment:
@@ -412,7 +429,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             from training.augment import with_copy_rows
 
             data = Dataset.from_list(with_copy_rows(list(data), rows, a.copy_share, seed=a.seed))
-        return train_sft(
+        info = train_sft(
             base,
             data,
             path,
@@ -427,7 +444,11 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             bf16=a.bf16,
             # batches of like lengths: less padding, the same samples each epoch
             train_sampling_strategy="group_by_length",
+            budget=budget,
         )
+        # the trainer counts epochs of its dataset, which holds a variant of each sample an epoch
+        info["sample_epochs"] = round(info["epochs"] * len(data) / len(train), 2)
+        return info
 
     def sft_stage(path: Path) -> dict:
         return train_sft(
@@ -618,6 +639,8 @@ def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
             "total_cpu_min": round((train_cpu + eval_cpu + tok_cpu_s) / 60, 1),
             "stage_cpu_min": {k: round(v.get("stage_cpu_s", 0.0) / 60, 2) for k, v in st.items()},
             "stage_wall_min": {k: round(v.get("stage_wall_s", 0.0) / 60, 2) for k, v in st.items()},
+            "warmup_steps": st.get("warmup", {}).get("steps"),
+            "warmup_epochs": st.get("warmup", {}).get("sample_epochs"),
             "n_eval": (e2 or e1 or {}).get("config", {}).get("n"),
             "eval_runs_sft": (e1 or {}).get("config", {}).get("runs", 1 if e1 else None),
             "eval_runs_grpo": (e2 or {}).get("config", {}).get("runs", 1 if e2 else None),
@@ -664,6 +687,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--grpo-prompts {a.grpo_prompts}: no such file (a run's grpo/prompts.jsonl)")
     if a.eval_runs < 1:
         parser.error("--eval-runs must be 1 or more")
+    if a.warmup_budget is not None and not a.warmup_budget > 0:
+        parser.error(
+            f"--warmup-budget must be a positive number of CPU-minutes, got {a.warmup_budget}"
+        )
     if a.eval_runs > 1 and a.eval_temperature <= 0:
         parser.error("--eval-runs above 1 needs --eval-temperature above 0: greedy runs agree")
     if a.grpo_filter == 1 and a.grpo_filter_by != "greedy":

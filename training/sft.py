@@ -27,9 +27,11 @@ from typing import Any
 from training.common import (
     LORA_ALPHA,
     LORA_R,
+    CpuBudget,
     CpuClock,
     absolute_name,
     add_stage_arguments,
+    budgeted,
     check_placeholders,
     given,
     load_model,
@@ -82,11 +84,14 @@ def train_sft(
     lora_r: int = LORA_R,
     lora_alpha: int = LORA_ALPHA,
     callbacks: Sequence | None = None,
+    budget: CpuBudget | None = None,
     **config: Any,
 ) -> dict:
     """SFT `model_dir` (a full-weights folder, or an adapter folder to continue) on a dataset of
     `training.data.to_dataset` rows; the checkpoint goes to `out_dir`. Returns the info written
-    beside it (settings, final loss, CPU and wall seconds)."""
+    beside it (settings, final loss, CPU and wall seconds). With a `budget`, the learning rate
+    follows its CPU clock and training stops when it is spent (`training.common.budgeted`);
+    the epochs are then the most it trains."""
     from trl import SFTTrainer
 
     clock = CpuClock.start()
@@ -99,7 +104,8 @@ def train_sft(
     cols = [c for c in train_dataset.column_names if c not in ("prompt", "completion")]
     ds = train_dataset.remove_columns(cols) if cols else train_dataset
     args = sft_config(out_dir, **config)
-    trainer = SFTTrainer(
+    trainer_cls = SFTTrainer if budget is None else budgeted(SFTTrainer, budget)
+    trainer = trainer_cls(
         model=model,
         args=args,
         train_dataset=ds,
@@ -121,11 +127,20 @@ def train_sft(
         "steps": trainer.state.global_step,
         "train_loss": result.training_loss,
         "losses": losses,
+        "learning_rates": [
+            h["learning_rate"] for h in trainer.state.log_history if "learning_rate" in h
+        ],
         "config": {k: getattr(args, k) for k in (*PAPER_SFT, "bf16", "use_cpu")},
         "overrides": config,
+        "epochs": round(trainer.state.epoch or 0.0, 3),
+        "budget_cpu_s": None if budget is None else budget.seconds,
+        "stopped_by_budget": budget is not None
+        and trainer.state.global_step < trainer.state.max_steps,
         "cpu_s": round(clock.cpu_s(), 1),
         "wall_s": round(clock.wall_s(), 1),
     }
+    if budget is not None:
+        info["config"]["lr_scheduler_type"] = "linear over the CPU budget"
     write_info(out_dir, info)
     return info
 

@@ -651,3 +651,42 @@ def test_the_cpu_demo_trains_under_bf16_autocast_with_fp32_weights(small_bench, 
     w1 = load_file(str(out / "dsl" / "warmup" / "model.safetensors"))
     assert {t.dtype for t in w1.values()} == {torch.float32}
     assert any(not torch.equal(w0[k], w1[k]) for k in w0)
+
+
+def test_the_cpu_demo_warmup_trains_within_its_cpu_budget(small_bench, tmp_path):
+    """`--warmup-budget`: the warm-up stops when its CPU-minutes are spent, well before the
+    epochs it may train at most, and its learning rate falls over the minutes, not the steps."""
+    from training.common import CpuBudget
+    from training.demo_cpu import main
+
+    out = tmp_path / "budget"
+    args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl", "--size", "test"]
+    args += ["--vocab-size", "512", "--families", "footstep", "--no-augment"]
+    args += [
+        "--warmup-epochs",
+        "1000",
+        "--warmup-budget",
+        "0.15",
+        "--stages",
+        "tokenizer",
+        "warmup",
+    ]
+    assert main(args) == 0
+    info = json.loads((out / "dsl" / "warmup" / "training_info.json").read_text())
+    assert info["stopped_by_budget"] and info["budget_cpu_s"] == pytest.approx(9.0)
+    assert 0 < info["sample_epochs"] < 1000 and info["steps"] > 40  # two logs of 20 steps
+    assert "0.15 CPU-minutes" in info["label"]
+    assert info["config"]["lr_scheduler_type"] == "linear over the CPU budget"
+    # the stage spends its budget and at most a step and the saving more
+    assert 9.0 <= info["stage_cpu_s"] < 13.0
+    lrs = info["learning_rates"]
+    top = lrs.index(max(lrs))
+    assert max(lrs) <= 3e-3 * (1 + 1e-6) and lrs[-1] < max(lrs)
+    assert all(x >= y for x, y in zip(lrs[top:-1], lrs[top + 1 :], strict=True))
+    summary = json.loads((out / "demo.json").read_text())["summary"]["dsl"]
+    assert summary["warmup_steps"] == info["steps"]
+    assert summary["warmup_epochs"] == info["sample_epochs"]
+    with pytest.raises(SystemExit):
+        main([*args, "--warmup-budget", "0"])
+    with pytest.raises(ValueError, match="positive"):
+        CpuBudget(0)
