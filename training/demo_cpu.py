@@ -9,8 +9,9 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
 - stage 0, supervised warm-up (full weights): every reference answer of the GRPO split (which
   holds the SFT split) for `--warmup-epochs` (`--python-warmup-epochs`), each epoch a fresh
   variant of every sample (numbers moved, the instruction written anew from the mission:
-  `--augment --reword`, `training.augment`). Not in the paper: its base model is pretrained, a
-  random one learns nothing from 100 demonstrations.
+  `--augment --reword`, `training.augment`); with `--warmup-budget`, for that many CPU-minutes,
+  the epochs a cap. Not in the paper: its base model is pretrained, a random one learns nothing
+  from 100 demonstrations.
 - stage 1, SFT (the paper's LoRA, r=16, alpha=32 on q/k/v/o/gate/up/down): the SFT split's
   samples among them.
 - evaluation "after SFT" (stages 0 and 1).
@@ -126,8 +127,8 @@ def _label(name: str, a) -> str:
         label += "; the instruction's numbers as placeholder tokens"
     if name == "warmup" and a.warmup_budget is not None:
         label += (
-            f"; {a.warmup_budget:g} CPU-minutes (the epochs at most), the learning rate "
-            "rising and falling over the minutes"
+            f"; a budget of {a.warmup_budget:g} CPU-minutes (the epochs a cap), the learning "
+            "rate rising and falling over the minutes"
         )
     if a.bf16 and name in ("warmup", "sft"):
         label += "; bf16 autocast"
