@@ -111,24 +111,26 @@ def load_tokenizer(path: str | os.PathLike):
     return tok
 
 
-def writes_placeholders(path: str | os.PathLike) -> bool:
-    """Whether the model in `path` writes number placeholders (its tokenizer has them, see
-    `m3pdsl.lm.numbers`): its datasets must then be built with `placeholders=True`."""
-    from m3pdsl.lm.numbers import uses_placeholders
+def writes_placeholders(path: str | os.PathLike) -> str | None:
+    """The scheme of the number placeholders the model in `path` writes (its tokenizer has
+    them, see `m3pdsl.lm.numbers`), or None: its datasets must be built with
+    `placeholders=` that."""
+    from m3pdsl.lm.numbers import placeholder_scheme
 
-    return uses_placeholders(load_tokenizer(path))
+    return placeholder_scheme(load_tokenizer(path))
 
 
 def check_placeholders(tokenizer, dataset) -> None:
     """A dataset whose prompts have number placeholders needs a model that writes them, and
     the other way round; ValueError naming the fix otherwise. Rows without a `number_table`
-    column (hand-made exercises) are not checked."""
-    from m3pdsl.lm.numbers import uses_placeholders
+    column (hand-made exercises) are not checked, and the scheme only where the rows name it."""
+    from m3pdsl.lm.numbers import placeholder_scheme
 
     if "number_table" not in dataset.column_names:
         return
     data = any(t != "[]" for t in dataset["number_table"])
-    model = uses_placeholders(tokenizer)
+    scheme = placeholder_scheme(tokenizer)
+    model = scheme is not None
     if data and not model:
         raise ValueError(
             "the dataset writes numbers as placeholders but the model's tokenizer has none: "
@@ -138,8 +140,16 @@ def check_placeholders(tokenizer, dataset) -> None:
     if model and not data:
         raise ValueError(
             "the model writes number placeholders (<N0>, ...) but the dataset has none: build "
-            "it with training.data.to_dataset(..., placeholders=True)"
+            f"it with training.data.to_dataset(..., placeholders={scheme!r})"
         )
+    if data and "placeholder_scheme" in dataset.column_names:
+        other = sorted({s for s in dataset["placeholder_scheme"] if s and s != scheme})
+        if other:
+            raise ValueError(
+                f"the dataset numbers its placeholders by {other[0]!r} but the model by "
+                f"{scheme!r}: build it with training.data.to_dataset(..., "
+                f"placeholders={scheme!r})"
+            )
 
 
 def load_model(path: str | os.PathLike, *, trainable_adapter: bool = True):

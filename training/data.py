@@ -5,8 +5,10 @@ Each row has
 - ``completion``: the assistant turn with the reference answer (`m3pdsl.lm.prompt.target`:
   `<think>...</think><code>mission</code>`, or the Python program for ``fmt="python"``);
 - ``number_table``: the JSON list of the numbers behind the prompt's placeholders (`[]`
-  unless the dataset was built with ``placeholders=True``, see `m3pdsl.lm.numbers`); the
+  unless the dataset was built with ``placeholders``, see `m3pdsl.lm.numbers`); the
   rewards put them back in a completion before scoring it;
+- ``placeholder_scheme``: how the placeholders are numbered (`"occurrence"`, `"value"`; `""`
+  without placeholders), which must be the model's;
 - the sample fields a reward or a report needs (``sample_id``, ``family``, ``modal``,
   ``expected_status``, ``required_primitives``) and ``sample_json``, the whole sample as JSON,
   so that a reward function scores a completion from its row alone (TRL hands every dataset
@@ -27,7 +29,7 @@ from collections.abc import Iterable, Sequence
 from typing import Literal
 
 from m3pdsl.bench.oracle import load_samples
-from m3pdsl.lm.numbers import delexicalize_messages, encode_answer
+from m3pdsl.lm.numbers import delexicalize_messages, encode_answer, scheme_of
 from m3pdsl.lm.prompt import FORMATS, messages, target
 
 PromptStyle = Literal["paper", "short"]
@@ -99,17 +101,20 @@ def row(
     fmt: str,
     style: PromptStyle = "paper",
     with_target: bool = True,
-    placeholders: bool = False,
+    placeholders: bool | str = False,
 ) -> dict:
-    """One dataset row (see the module docstring)."""
+    """One dataset row (see the module docstring). `placeholders`: False for the numbers as
+    they are, True for placeholders in the default scheme, or a scheme's name."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown format {fmt!r}: use one of {', '.join(FORMATS)}")
+    scheme = scheme_of(placeholders)
     prompt, table = prompt_messages(sample, fmt, style), []
-    if placeholders:
-        prompt, table = delexicalize_messages(prompt)
+    if scheme:
+        prompt, table = delexicalize_messages(prompt, scheme)
     out = {
         "prompt": prompt,
         "number_table": json.dumps(table),
+        "placeholder_scheme": scheme or "",
         "sample_id": sample["id"],
         "family": sample["family"],
         "modal": sample.get("modal") or "",
@@ -119,7 +124,7 @@ def row(
     }
     if with_target:
         answer = target(sample, fmt)
-        if placeholders:
+        if scheme:
             answer = encode_answer(answer, table)
         out["completion"] = [{"role": "assistant", "content": answer}]
     return out
@@ -130,12 +135,12 @@ def to_dataset(
     fmt: str = "dsl",
     style: PromptStyle = "paper",
     with_target: bool = True,
-    placeholders: bool = False,
+    placeholders: bool | str = False,
 ):
     """A `datasets.Dataset` of `row`s (SFT reads prompt+completion, GRPO reads the prompt and
-    hands the other columns to the rewards). `placeholders` writes the prompt's numbers as
-    placeholders and the target's as the same placeholders (`m3pdsl.lm.numbers`), for a
-    model whose tokenizer has them."""
+    hands the other columns to the rewards). `placeholders` (True, or a scheme's name) writes
+    the prompt's numbers as placeholders and the target's as the same placeholders
+    (`m3pdsl.lm.numbers`), for a model whose tokenizer has them in that scheme."""
     from datasets import Dataset
 
     if not samples:

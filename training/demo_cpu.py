@@ -28,8 +28,11 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
 
 The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
 `m3pdsl.lm.numbers`): a tiny model learns the missions' structure long before it learns to copy
-a coordinate digit by digit, and a placeholder is one token to copy. `--no-placeholders
---no-augment` is the literal-number recipe of the first runs (see training/README.md).
+a coordinate digit by digit, and a placeholder is one token to copy. Each number of the
+instruction is a placeholder of its own (`--placeholder-scheme occurrence`), so the mission's
+placeholders mostly count up by one; `value` is the first scheme (one per distinct value).
+`--no-placeholders --no-augment` is the literal-number recipe of the first runs (see
+training/README.md).
 
 By default the run keeps to the five single-modal families (train and eval): the budget is
 60 CPU-minutes for the mission language, and the goal is single-modal SR; `--families` with no
@@ -71,6 +74,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from m3pdsl.lm.numbers import DEFAULT_SCHEME, SCHEMES
 from training.common import CpuBudget, CpuClock, write_info
 
 SINGLE_MODAL = ("uav", "ik", "footstep", "finger-selection", "grasp")
@@ -124,7 +128,9 @@ def _label(name: str, a) -> str:
             f", {a.eval_runs} runs" if a.eval_runs > 1 else ""
         )
     if a.placeholders and name in ("warmup", "sft", "grpo"):
-        label += "; the instruction's numbers as placeholder tokens"
+        label += (
+            f"; the instruction's numbers as placeholder tokens (one per {a.placeholder_scheme})"
+        )
     if name == "warmup" and a.warmup_budget is not None:
         label += (
             f"; a budget of {a.warmup_budget:g} CPU-minutes (the epochs a cap), the learning "
@@ -137,6 +143,11 @@ def _label(name: str, a) -> str:
 
 class _Stop(Exception):
     """A stage that is neither asked for nor done: the format's later stages cannot run."""
+
+
+def _scheme(a: argparse.Namespace) -> str | bool:
+    """The `placeholders` argument of the datasets and the model: the scheme, or False."""
+    return a.placeholder_scheme if a.placeholders else False
 
 
 def _log(msg: str) -> None:
@@ -244,6 +255,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="the model reads and writes the instruction's numbers as placeholder tokens "
         "(m3pdsl.lm.numbers): copying a number is copying one token; the generators and the "
         "rewards put the numbers back before scoring (default: on)",
+    )
+    p.add_argument(
+        "--placeholder-scheme",
+        choices=SCHEMES,
+        default=DEFAULT_SCHEME,
+        help="how the placeholders are numbered: one per number of the instruction "
+        "(occurrence), or one per distinct value (value, the first scheme); see "
+        f"m3pdsl.lm.numbers (default: {DEFAULT_SCHEME})",
     )
     p.add_argument("--warmup-batch", type=int, default=4)
     p.add_argument(
@@ -423,7 +442,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             variants = max(1, round(epochs))
             rows = augmented(train, variants, seed=a.seed, reword=a.reword)
             epochs = epochs / variants
-        data = to_dataset(rows, fmt, "short", placeholders=a.placeholders)
+        data = to_dataset(rows, fmt, "short", placeholders=_scheme(a))
         if a.copy_share > 0:
             from datasets import Dataset
 
@@ -454,7 +473,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
     def sft_stage(path: Path) -> dict:
         return train_sft(
             ckpt("warmup"),
-            to_dataset(sft, fmt, "short", placeholders=a.placeholders),
+            to_dataset(sft, fmt, "short", placeholders=_scheme(a)),
             path,
             lora=True,
             num_train_epochs=a.sft_epochs,
@@ -535,7 +554,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             fh.writelines(json.dumps(s, separators=(",", ":")) + "\n" for s in prompts)
         info = train_grpo(
             ckpt("sft"),
-            to_dataset(prompts, fmt, "short", with_target=False, placeholders=a.placeholders),
+            to_dataset(prompts, fmt, "short", with_target=False, placeholders=_scheme(a)),
             path,
             fmt,
             reward_workers=a.workers,
@@ -729,7 +748,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             vocab_size=a.vocab_size,
             formats=a.formats,
             seed=a.seed,
-            placeholders=a.placeholders,
+            placeholders=_scheme(a),
         )
         tok_cpu = clock.cpu_s()
         (base / "demo_base.json").write_text(json.dumps({"cpu_s": tok_cpu, "seed": a.seed}))
@@ -743,11 +762,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
     from training.common import writes_placeholders
 
-    if writes_placeholders(base) != a.placeholders:
+    built = writes_placeholders(base)
+    if built != (_scheme(a) or None):
+        how = f"with placeholders by {built}" if built else "without number placeholders"
         parser.error(
-            f"the initial model in {base} was built "
-            f"{'with' if not a.placeholders else 'without'} number placeholders: use another "
-            "--out, or --stages tokenizer ... --force to rebuild it"
+            f"the initial model in {base} was built {how}: use another --out, or --stages "
+            "tokenizer ... --force to rebuild it"
         )
     results = {fmt: run_format(fmt, a, train, sft, evals, base) for fmt in a.formats}
     table, summary = summarize(results, tok_cpu)

@@ -38,6 +38,7 @@ from m3pdsl.lm.completion import parse_completion
 from m3pdsl.lm.numbers import (
     PLACEHOLDER_TOKENS,
     delexicalize_messages,
+    placeholder_scheme,
     relexicalize,
     uses_placeholders,
 )
@@ -222,6 +223,7 @@ class LocalModel:
             raise GeneratorError(f"model {path}: its tokenizer has no chat template")
         self._lltok = None
         self.placeholders = uses_placeholders(tok)
+        self.placeholder_scheme = placeholder_scheme(tok)
 
     def _load(self, p: Path):
         import torch
@@ -260,7 +262,7 @@ class LocalModel:
         `decode` with the table puts them back in the answer; otherwise the table is empty."""
         table: list[str] = []
         if self.placeholders:
-            messages, table = delexicalize_messages(messages)
+            messages, table = delexicalize_messages(messages, self.placeholder_scheme)
         text = self.tokenizer.apply_chat_template(
             messages, add_generation_prompt=True, tokenize=False
         )

@@ -5,8 +5,8 @@ small model trained from scratch learns the mission's structure long before it l
 coordinate digit by digit (the CPU demo's answers had the right shape and a quarter of their
 numbers right). With placeholders, copying a number is copying one token:
 
-- `delexicalize(text)` replaces each number of the prompt by `<N0>`, `<N1>`, ... (one per
-  distinct value, in order of first appearance) and returns the table of their literals;
+- `delexicalize(text)` replaces each number of the prompt by `<N0>`, `<N1>`, ... in order of
+  appearance and returns the table of their literals;
 - `encode_answer(answer, table)` writes a reference answer's numbers that the table holds as
   their placeholders (the training target); numbers the prompt does not state stay literal;
 - `relexicalize(answer, table)` puts the numbers back in a model's answer before it is parsed,
@@ -20,9 +20,27 @@ third of the CPU demo's copied numbers came out with the wrong sign. A value wit
 number renders as an integer (`2.0` comes back as `2`), which reads the same in the mission
 language and in a Python program that uses it as a count or an index.
 
-A model's tokenizer says whether it writes placeholders (`uses_placeholders`): the tokens are
-added to the tokenizer that `m3pdsl.lm.tiny.build_tiny(placeholders=True)` builds, and every
-checkpoint saves its tokenizer, so the convention travels with the model.
+Two schemes number the placeholders (`SCHEMES`):
+
+- `"occurrence"` (the default): every number of the prompt is a placeholder of its own, so a
+  value the prompt states twice (a corner two boxes share, a link as long as a coordinate) has
+  two. A mission restates the instruction's numbers mostly in the instruction's order, so its
+  placeholders mostly count up by one (96% of them on the single-modal eval split, 88% with
+  `"value"`). `encode_answer` picks, for each of the answer's numbers, the occurrence of its
+  value that keeps the most steps of one (`_align`).
+- `"value"`: one placeholder per distinct value, in order of first appearance (the first
+  scheme). A repeated value is the old placeholder again, and that is where the CPU demo's
+  model lost count: it wrote the next placeholder instead, and every copy after it was off by
+  one.
+
+Both read back the same way (`relexicalize`: a placeholder is the number of its table entry).
+
+A model's tokenizer says whether it writes placeholders (`uses_placeholders`) and in which
+scheme (`placeholder_scheme`): the tokens are added to the tokenizer that
+`m3pdsl.lm.tiny.build_tiny(placeholders=...)` builds, the scheme is the tokenizer config's
+`number_placeholders` field (a tokenizer with the tokens and without the field is `"value"`,
+the scheme before there were two), and every checkpoint saves its tokenizer, so the convention
+travels with the model.
 """
 
 from __future__ import annotations
@@ -31,6 +49,10 @@ import re
 from collections.abc import Sequence
 
 MAX_PLACEHOLDERS = 128
+SCHEMES: tuple[str, ...] = ("occurrence", "value")
+DEFAULT_SCHEME = "occurrence"
+# the tokenizer config's field that names a model's scheme
+SCHEME_FIELD = "number_placeholders"
 PLACEHOLDER_TOKENS: tuple[str, ...] = tuple(f"<N{i}>" for i in range(MAX_PLACEHOLDERS))
 
 # A decimal literal that is not part of a name (`box1`, `l2`, `3D`) or of a longer number, with
@@ -50,11 +72,29 @@ def _render(literal: str) -> str:
     return str(int(v)) if v.is_integer() and abs(v) < 1e15 else literal
 
 
-def delexicalize(text: str, table: list[str] | None = None) -> tuple[str, list[str]]:
+def scheme_of(placeholders: bool | str | None) -> str | None:
+    """The scheme a `placeholders` argument names: None for literal numbers (False, None),
+    `DEFAULT_SCHEME` for True, else the name itself (ValueError for an unknown one)."""
+    if placeholders is None or placeholders is False:
+        return None
+    if placeholders is True:
+        return DEFAULT_SCHEME
+    if placeholders not in SCHEMES:
+        raise ValueError(
+            f"unknown placeholder scheme {placeholders!r}: use one of {', '.join(SCHEMES)}"
+        )
+    return str(placeholders)
+
+
+def delexicalize(
+    text: str, table: list[str] | None = None, scheme: str = DEFAULT_SCHEME
+) -> tuple[str, list[str]]:
     """`text` with its numbers as placeholders, and the table (index -> literal). Passing a
-    `table` continues it (a second turn reuses the first one's placeholders)."""
+    `table` continues it (a second turn goes on from the first one's placeholders; with
+    `"value"` it reuses them for the values they hold)."""
+    scheme = scheme_of(scheme)
     table = [] if table is None else table
-    index = {_key(lit): i for i, lit in enumerate(table)}
+    index = {_key(lit): i for i, lit in enumerate(table)} if scheme == "value" else {}
 
     def sub(m: re.Match) -> str:
         k = _key(m.group(0))
@@ -62,7 +102,9 @@ def delexicalize(text: str, table: list[str] | None = None) -> tuple[str, list[s
         if i is None:
             if len(table) >= MAX_PLACEHOLDERS:
                 return m.group(0)
-            i = index[k] = len(table)
+            i = len(table)
+            if scheme == "value":
+                index[k] = i
             table.append(m.group(0))
         return PLACEHOLDER_TOKENS[i]
 
@@ -70,7 +112,7 @@ def delexicalize(text: str, table: list[str] | None = None) -> tuple[str, list[s
 
 
 def delexicalize_messages(
-    messages: Sequence[dict[str, str]],
+    messages: Sequence[dict[str, str]], scheme: str = DEFAULT_SCHEME
 ) -> tuple[list[dict[str, str]], list[str]]:
     """The chat turns with the user turns' numbers as placeholders (the system prompt is the
     same for every sample and stays as it is), and their shared table."""
@@ -78,23 +120,56 @@ def delexicalize_messages(
     out = []
     for m in messages:
         if m.get("role") == "user":
-            text, table = delexicalize(m["content"], table)
+            text, table = delexicalize(m["content"], table, scheme)
             m = {**m, "content": text}
         out.append(dict(m))
     return out, table
 
 
+def _align(literals: Sequence[str], table: Sequence[str]) -> list[int | None]:
+    """For each of an answer's numbers, the table entry it is written as: None for a value the
+    table lacks, else one of the entries holding its value, chosen so that the most steps from
+    one placeholder to the next count up by one (a Viterbi pass: the cost of a step is 0 for
+    +1 and 1 otherwise, and ties go to the lower index). With one entry per value (`"value"`)
+    there is nothing to choose."""
+    where: dict[float, list[int]] = {}
+    for i, lit in enumerate(table):
+        where.setdefault(_key(lit), []).append(i)
+    cands = [where.get(_key(lit), []) for lit in literals]
+    steps: list[tuple[int, dict[int, tuple[int, int | None]]]] = []
+    prev: dict[int, tuple[int, int | None]] | None = None
+    for j, cs in enumerate(cands):
+        if not cs:
+            continue
+        if prev is None:
+            cur = {c: (int(c != 0), None) for c in cs}
+        else:
+            cur = {c: min((cost + (c != p + 1), p) for p, (cost, _) in prev.items()) for c in cs}
+        steps.append((j, cur))
+        prev = cur
+    out: list[int | None] = [None] * len(literals)
+    if prev is None:
+        return out
+    c: int | None = min(prev, key=lambda k: (prev[k][0], k))
+    for j, cur in reversed(steps):
+        out[j] = c
+        c = cur[c][1]
+    return out
+
+
 def encode_answer(answer: str, table: Sequence[str]) -> str:
     """A reference answer with the numbers of its `<code>` block that `table` holds written
-    as their placeholders."""
-    index = {_key(lit): i for i, lit in enumerate(table)}
-
-    def num(m: re.Match) -> str:
-        i = index.get(_key(m.group(0)))
-        return m.group(0) if i is None else PLACEHOLDER_TOKENS[i]
+    as their placeholders (for a value the table holds more than once, the entry `_align`
+    picks)."""
 
     def code(m: re.Match) -> str:
-        return m.group(1) + NUMBER_RE.sub(num, m.group(2)) + m.group(3)
+        body = m.group(2)
+        nums = list(NUMBER_RE.finditer(body))
+        parts, pos = [], 0
+        for x, i in zip(nums, _align([x.group(0) for x in nums], table), strict=True):
+            parts += [body[pos : x.start()], x.group(0) if i is None else PLACEHOLDER_TOKENS[i]]
+            pos = x.end()
+        return m.group(1) + "".join(parts) + body[pos:] + m.group(3)
 
     return _CODE_RE.sub(code, answer)
 
@@ -118,13 +193,32 @@ def uses_placeholders(tokenizer) -> bool:
     return all(t in vocab for t in PLACEHOLDER_TOKENS[:2])
 
 
+def placeholder_scheme(tokenizer) -> str | None:
+    """The scheme `tokenizer`'s model numbers its placeholders by (None: it writes numbers as
+    they are). ValueError for a scheme this version does not know."""
+    if not uses_placeholders(tokenizer):
+        return None
+    return scheme_of(getattr(tokenizer, "init_kwargs", {}).get(SCHEME_FIELD, "value"))
+
+
+def mark_scheme(tokenizer, scheme: str) -> None:
+    """Record `scheme` in `tokenizer`'s config (`save_pretrained` writes it)."""
+    tokenizer.init_kwargs[SCHEME_FIELD] = scheme_of(scheme)
+
+
 __all__ = [
+    "DEFAULT_SCHEME",
     "MAX_PLACEHOLDERS",
     "NUMBER_RE",
     "PLACEHOLDER_TOKENS",
+    "SCHEMES",
+    "SCHEME_FIELD",
     "delexicalize",
     "delexicalize_messages",
     "encode_answer",
+    "mark_scheme",
+    "placeholder_scheme",
     "relexicalize",
+    "scheme_of",
     "uses_placeholders",
 ]

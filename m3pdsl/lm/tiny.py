@@ -41,19 +41,20 @@ SIZES = {
 def corpus_texts(
     samples: Iterable[dict],
     formats: Iterable[str] = ("dsl", "python"),
-    placeholders: bool = False,
+    placeholders: bool | str = False,
 ) -> list[str]:
     """The texts a tokenizer learns from: instructions, environments, missions, programs and
     the system prompts (what the model will read and write; with `placeholders`, the
     instruction's numbers as `m3pdsl.lm.numbers` writes them)."""
-    from m3pdsl.lm.numbers import delexicalize, encode_answer
+    from m3pdsl.lm.numbers import delexicalize, encode_answer, scheme_of
     from m3pdsl.lm.prompt import SYSTEM_PROMPTS, target, user_message
 
     fmts = tuple(formats)
+    scheme = scheme_of(placeholders)
     out = [SYSTEM_PROMPTS[f] for f in fmts]
     for s in samples:
-        if placeholders:
-            text, table = delexicalize(user_message(s, environment=False))
+        if scheme:
+            text, table = delexicalize(user_message(s, environment=False), scheme=scheme)
             out.append(text)
             out.extend(encode_answer(target(s, f), table) for f in fmts)
         else:
@@ -62,9 +63,10 @@ def corpus_texts(
     return out
 
 
-def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, placeholders: bool = False):
+def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, placeholders: bool | str = False):
     """A `PreTrainedTokenizerFast` (save it with `save_pretrained`) trained on `texts`; with
-    `placeholders`, the number placeholders of `m3pdsl.lm.numbers` are single tokens too."""
+    `placeholders` (True, or a scheme's name), the number placeholders of `m3pdsl.lm.numbers`
+    are single tokens too and the config names their scheme."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
@@ -93,9 +95,10 @@ def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, placeholders: 
     )
     fast.add_tokens(list(TAG_TOKENS))
     if placeholders:
-        from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS
+        from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS, mark_scheme, scheme_of
 
         fast.add_tokens(list(PLACEHOLDER_TOKENS))
+        mark_scheme(fast, scheme_of(placeholders))
     fast.padding_side = "left"
     return fast
 
@@ -136,11 +139,12 @@ def build_tiny(
     vocab_size: int = 2048,
     formats: Iterable[str] = ("dsl", "python"),
     seed: int = 0,
-    placeholders: bool = False,
+    placeholders: bool | str = False,
 ) -> str:
     """Train a tokenizer on `samples`, build a model, save both in HF format; the folder.
-    With `placeholders` the model is one that writes number placeholders
-    (`m3pdsl.lm.numbers`): its tokenizer has them, and every generator then uses them."""
+    With `placeholders` (True for the default scheme, or a scheme's name) the model is one
+    that writes number placeholders (`m3pdsl.lm.numbers`): its tokenizer has them and names
+    their scheme, and every generator then uses them."""
     tok = train_tokenizer(
         corpus_texts(samples, formats, placeholders), vocab_size, placeholders=placeholders
     )

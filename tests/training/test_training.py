@@ -445,6 +445,7 @@ def test_a_placeholder_model_reads_and_writes_numbers_as_single_tokens(
 
     lm = LocalModel(tiny_placeholders)
     assert lm.placeholders and not LocalModel(tiny).placeholders
+    assert lm.placeholder_scheme == "occurrence"
     s = load_split(small_bench, "eval", families=["footstep"])[0]
     r = row(s, "dsl", "short", placeholders=True)
     ids, table = lm.prompt_ids(prompt_messages(s, "dsl", "short"))
@@ -470,7 +471,7 @@ def test_a_prompt_only_gets_the_placeholders_it_has(tiny_placeholders):
     from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS
 
     lm = LocalModel(tiny_placeholders)
-    ids, table = lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to (1.5, 0)"}])
+    ids, table = lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to 0"}])
     assert len(table) == 3
     known = set(lm.tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS[:3])))
     every = set(lm.tokenizer.convert_tokens_to_ids(list(PLACEHOLDER_TOKENS)))
@@ -495,7 +496,7 @@ def test_grpo_rollouts_only_get_the_placeholders_their_prompt_has(tiny_placehold
     lm = LocalModel(tiny_placeholders)
     tok = lm.tokenizer
     rows = [
-        lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to (1.5, 0)"}])[0],
+        lm.prompt_ids([{"role": "user", "content": "go from (1.5, 2.5) to 0"}])[0],
         lm.prompt_ids([{"role": "user", "content": "go to 4"}])[0],
     ]
     width = max(map(len, rows))
@@ -547,12 +548,28 @@ def test_a_dataset_must_match_the_models_placeholders(
     from training.common import writes_placeholders
     from training.sft import train_sft
 
-    assert writes_placeholders(tiny_placeholders) and not writes_placeholders(tiny)
+    assert writes_placeholders(tiny_placeholders) == "occurrence"
+    assert writes_placeholders(tiny) is None
     samples = load_split(small_bench, "sft")
-    with pytest.raises(ValueError, match="placeholders=True"):
+    with pytest.raises(ValueError, match="placeholders='occurrence'"):
         train_sft(tiny_placeholders, to_dataset(samples, "dsl", "short"), tmp_path / "a")
     with pytest.raises(ValueError, match="tokenizer has none"):
         train_sft(tiny, to_dataset(samples, "dsl", "short", placeholders=True), tmp_path / "b")
+    value = to_dataset(samples, "dsl", "short", placeholders="value")
+    with pytest.raises(ValueError, match="by 'value' but the model by 'occurrence'"):
+        train_sft(tiny_placeholders, value, tmp_path / "c")
+    # a tokenizer from before the schemes (the tokens, no field) numbers by value
+    legacy = tmp_path / "legacy"
+    shutil.copytree(tiny_placeholders, legacy)
+    cfg = json.loads((legacy / "tokenizer_config.json").read_text())
+    assert cfg.pop("number_placeholders") == "occurrence"
+    (legacy / "tokenizer_config.json").write_text(json.dumps(cfg))
+    assert writes_placeholders(legacy) == "value"
+    from m3pdsl.evaluate.generators import LocalModel
+
+    twice = [{"role": "user", "content": "from (1.5, 2) to (1.5, 0)"}]
+    assert LocalModel(legacy).prompt_ids(twice)[1] == ["1.5", "2", "0"]
+    assert LocalModel(tiny_placeholders).prompt_ids(twice)[1] == ["1.5", "2", "1.5", "0"]
 
 
 @pytest.mark.slow
