@@ -40,7 +40,6 @@ from m3pdsl.lm.numbers import (
     delexicalize_messages,
     placeholder_scheme,
     relexicalize,
-    uses_placeholders,
 )
 
 Messages = list[dict[str, str]]
@@ -222,8 +221,8 @@ class LocalModel:
         if not getattr(tok, "chat_template", None):
             raise GeneratorError(f"model {path}: its tokenizer has no chat template")
         self._lltok = None
-        self.placeholders = uses_placeholders(tok)
         self.placeholder_scheme = placeholder_scheme(tok)
+        self.placeholders = self.placeholder_scheme is not None
 
     def _load(self, p: Path):
         import torch

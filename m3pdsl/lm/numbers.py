@@ -201,8 +201,9 @@ def placeholder_scheme(tokenizer) -> str | None:
     return scheme_of(getattr(tokenizer, "init_kwargs", {}).get(SCHEME_FIELD, "value"))
 
 
-def mark_scheme(tokenizer, scheme: str) -> None:
-    """Record `scheme` in `tokenizer`'s config (`save_pretrained` writes it)."""
+def mark_scheme(tokenizer, scheme: bool | str) -> None:
+    """Record `scheme` (a name, or True for the default) in `tokenizer`'s config
+    (`save_pretrained` writes it)."""
     tokenizer.init_kwargs[SCHEME_FIELD] = scheme_of(scheme)
 
 

@@ -95,10 +95,10 @@ def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, placeholders: 
     )
     fast.add_tokens(list(TAG_TOKENS))
     if placeholders:
-        from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS, mark_scheme, scheme_of
+        from m3pdsl.lm.numbers import PLACEHOLDER_TOKENS, mark_scheme
 
         fast.add_tokens(list(PLACEHOLDER_TOKENS))
-        mark_scheme(fast, scheme_of(placeholders))
+        mark_scheme(fast, placeholders)
     fast.padding_side = "left"
     return fast
 
