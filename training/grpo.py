@@ -250,7 +250,8 @@ def informative_prompts(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=want or len(samples), desc="informative prompts", unit="prompt")
+        # over the candidates, the ones kept beside it: it may stop early, at `want` kept
+        bar = tqdm(total=len(samples), desc="informative prompts", unit="candidate")
     try:
         for start in range(0, len(samples), per_batch):
             if want is not None and len(kept) >= want:
@@ -280,10 +281,9 @@ def informative_prompts(
                         kept.append(chunk[i])
                         family = chunk[i]["family"]
                         families[family] = families.get(family, 0) + 1
-                        if bar is not None and want is not None:
-                            bar.update(1)
-            if bar is not None and want is None:
+            if bar is not None:
                 bar.update(len(chunk))
+                bar.set_postfix(kept=f"{len(kept)}/{want}" if want is not None else len(kept))
     finally:
         if bar is not None:
             bar.close()
