@@ -16,14 +16,22 @@ split) and a tiny Qwen3 (`m3pdsl.lm.tiny`, "small": ~1.8M parameters). The stage
   samples among them.
 - evaluation "after SFT" (stages 0 and 1).
 - stage 2, GRPO (TRL's `GRPOTrainer`, the paper's four rewards weighted 1, 2, 1, 1, no KL term,
-  4 generations a prompt, temperature 0.6, top-p 0.95, top-k 50, min-p 0.1), continuing the
-  stage-1 adapter on GRPO-split prompts, rewards scored in a warm killable pool with a short
-  solver time limit. `--grpo-variants` takes fresh variants of those samples as prompts
-  instead (`training.augment.checked_variants`: each with its own geometry, kept where its
-  reference still solves), and `--grpo-min-p 0 --grpo-temperature 1.2 --num-generations 8`
-  give the groups answers that differ; `--grpo-filter K` keeps only the prompts whose K sampled
-  answers score differently (`--grpo-filter-by`), and `--grpo-prompts` reads the prompts an
-  earlier run wrote (`grpo/prompts.jsonl`); see training/README.md for what that measured.
+  temperature 0.6, top-p 0.95, top-k 50), continuing the stage-1 adapter, rewards scored in a
+  warm killable pool with a short solver time limit. `--grpo-recipe` picks its settings, and
+  each of them has its own flag that overrides the recipe:
+  - `sharpen` (the default): the prompts are fresh variants of GRPO-split samples
+    (`--grpo-variants`, `training.augment.checked_variants`: each with its own geometry, kept
+    where its reference still solves), and before training 8 answers are sampled to each
+    (`--grpo-filter 8 --grpo-filter-by sharpen`, `training.grpo.informative_prompts`); only
+    the prompts whose greedy answer is right and whose samples are right and wrong are kept,
+    so every group's advantage points at an answer the model already gives. 8 generations a
+    prompt, min-p off, 60 steps of 16 completions, lr 1e-3. Where no prompt qualifies, the
+    GRPO checkpoint is the SFT adapter unchanged, and its record says so.
+  - `paper`: the GRPO-split prompts themselves, the paper's 4 generations and min-p 0.1,
+    30 steps of 8 completions, lr 2e-4. With a confident model most groups then hold one
+    answer and have no advantage.
+  `--grpo-prompts` reads the prompts an earlier run wrote (`grpo/prompts.jsonl`); see
+  training/README.md for what each setting measured.
 - evaluation "after GRPO".
 
 The model reads and writes the instruction's numbers as placeholder tokens (`--placeholders`,
@@ -41,8 +49,8 @@ names trains and evaluates on all 13.
 What differs from the paper, and why: the prompt is the short one (the instruction alone, which
 states every number; the system prompt and the ENVIRONMENT block would triple the sequence for
 a model that cannot use them); learning rates are a tiny model's (3e-3 for the warm-up, 1e-3 for
-the LoRA SFT, `--grpo-lr` 2e-4 for GRPO's LoRA; the paper's 2e-4 and 2e-6 are for LoRA on a
-pretrained 8B); GRPO runs `--grpo-steps` steps, not 800, of 2 prompts x 4 generations; the
+the LoRA SFT, `--grpo-lr` 1e-3 or 2e-4 for GRPO's LoRA; the paper's 2e-4 and 2e-6 are for LoRA
+on a pretrained 8B); GRPO runs `--grpo-steps` steps (60 or 30), not 800, of 2 prompts; the
 warm-up and SFT run under bf16 autocast where the CPU computes bf16 natively (`--bf16`; fp32
 elsewhere and with `--no-bf16`), GRPO in fp32. Evaluation decodes greedily by default;
 `--eval-temperature 0.6 --eval-runs 3` is the paper's protocol (three sampled runs, SR their
@@ -101,6 +109,46 @@ _FILTERED = {
 }
 
 
+# The GRPO stage's two recipes (`--grpo-recipe`); a flag given overrides its recipe's value.
+GRPO_RECIPES: dict[str, dict[str, Any]] = {
+    # the paper's rollouts (4 generations, min-p 0.1) with a tiny model's learning rate
+    "paper": {
+        "grpo_steps": 30,
+        "grpo_lr": 2e-4,
+        "grpo_batch": 8,
+        "num_generations": 4,
+        "grpo_min_p": 0.1,
+        "grpo_variants": False,
+        "grpo_filter": 0,
+        "grpo_filter_by": "reward",
+    },
+    # GRPO aimed at the model's own sampling accidents: the training README's sharpening section
+    "sharpen": {
+        "grpo_steps": 60,
+        "grpo_lr": 1e-3,
+        "grpo_batch": 16,
+        "num_generations": 8,
+        "grpo_min_p": 0.0,
+        "grpo_variants": True,
+        "grpo_filter": 8,
+        "grpo_filter_by": "sharpen",
+    },
+}
+
+
+def _recipe_help(key: str) -> str:
+    vals = ", ".join(f"{name} {recipe[key]}" for name, recipe in GRPO_RECIPES.items())
+    return f"default: the recipe's ({vals})"
+
+
+def apply_recipe(a: argparse.Namespace) -> argparse.Namespace:
+    """Fill the GRPO settings not given on the command line from `--grpo-recipe`."""
+    for key, value in GRPO_RECIPES[a.grpo_recipe].items():
+        if getattr(a, key) is None:
+            setattr(a, key, value)
+    return a
+
+
 def _label(name: str, a) -> str:
     label = STAGE_LABELS[name]
     if name == "warmup" and a.augment:
@@ -109,6 +157,8 @@ def _label(name: str, a) -> str:
             label += ", each variant's instruction written anew (other phrasings and order)"
     if name == "warmup" and a.copy_share:
         label += f"; {a.copy_share:.0%} of the rows are number-copying exercises"
+    if name == "grpo":
+        label += f"; the {a.grpo_recipe} recipe"
     if name == "grpo" and a.grpo_prompts:
         label += f"; its prompts read from {a.grpo_prompts}"
     elif name == "grpo" and a.grpo_variants:
@@ -276,18 +326,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sft-epochs", type=float, default=1.0)
     p.add_argument("--sft-lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--grpo-steps", type=int, default=30)
-    p.add_argument("--grpo-lr", type=float, default=2e-4)
-    p.add_argument("--grpo-batch", type=int, default=8, help="completions a step")
-    p.add_argument("--num-generations", type=int, default=4)
+    p.add_argument(
+        "--grpo-recipe",
+        default="sharpen",
+        choices=tuple(GRPO_RECIPES),
+        help="the GRPO stage's settings, each of which its own flag overrides: sharpen (fresh "
+        "variants, 8 answers sampled to each, only prompts whose greedy answer is right and "
+        "whose samples are right and wrong; 8 generations, 60 steps, lr 1e-3, no min-p) or "
+        "paper (the training prompts, the paper's 4 generations and min-p 0.1; 30 steps, lr "
+        "2e-4) (default: sharpen)",
+    )
+    p.add_argument("--grpo-steps", type=int, default=None, help=_recipe_help("grpo_steps"))
+    p.add_argument("--grpo-lr", type=float, default=None, help=_recipe_help("grpo_lr"))
+    p.add_argument(
+        "--grpo-batch",
+        type=int,
+        default=None,
+        help="completions a step; " + _recipe_help("grpo_batch"),
+    )
+    p.add_argument(
+        "--num-generations", type=int, default=None, help=_recipe_help("num_generations")
+    )
     p.add_argument("--grpo-temperature", type=float, default=0.6)
     p.add_argument(
         "--grpo-min-p",
         type=float,
-        default=0.1,
+        default=None,
         help="GRPO sampling's min-p (the paper's 0.1; 0 turns it off): with a confident model "
         "it leaves one candidate token almost everywhere, and a group of one answer has no "
-        "advantage to learn from",
+        "advantage to learn from; " + _recipe_help("grpo_min_p"),
     )
     p.add_argument(
         "--grpo-beta",
@@ -299,20 +366,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grpo-variants",
         action=argparse.BooleanOptionalAction,
-        default=False,
+        default=None,
         help="GRPO prompts are fresh variants of grpo-split samples (numbers moved, reworded "
         "with --reword; training.augment.checked_variants: each with its own geometry, kept "
-        "where its reference still solves), not the samples the warm-up learned by heart "
-        "(default: off)",
+        "where its reference still solves), not the samples the warm-up learned by heart; "
+        + _recipe_help("grpo_variants"),
     )
     p.add_argument(
         "--grpo-filter",
         type=int,
-        default=0,
+        default=None,
         metavar="K",
         help="before GRPO, sample K answers to each candidate prompt with the rollout settings "
         "and keep the prompts whose answers score differently (training.grpo."
-        "informative_prompts): a group of equal rewards has no advantage (default 0: off)",
+        "informative_prompts): a group of equal rewards has no advantage (0: off); "
+        + _recipe_help("grpo_filter"),
     )
     p.add_argument(
         "--grpo-prompts",
@@ -323,12 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--grpo-filter-by",
-        default="reward",
+        default=None,
         choices=("reward", "correct", "greedy", "sharpen"),
         help="what must differ among the K answers: the total reward (every group with an "
         "advantage), correctness (some right, some wrong), greedy (the greedy answer is "
         "wrong and a sampled one right) or sharpen (the greedy answer is right and the sampled "
-        "ones right and wrong)",
+        "ones right and wrong); " + _recipe_help("grpo_filter_by"),
     )
     p.add_argument(
         "--grpo-accumulation",
@@ -546,7 +614,22 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                 f"{skipped}): the prompts; by family {filtered['families']}"
             )
             if not prompts:
-                raise SystemExit(f"{fmt}: no prompt has answers that {what}: no GRPO to run")
+                # every group would score alike: no advantage, no gradient, no step moves the
+                # policy; the GRPO checkpoint is the SFT adapter, and the record says why
+                _log(
+                    f"{fmt}: no prompt has answers that {what}: GRPO has nothing to learn "
+                    "from, so its checkpoint is the SFT adapter unchanged"
+                )
+                shutil.copytree(ckpt("sft"), path, dirs_exist_ok=True)
+                return {
+                    "stage": "grpo",
+                    "format": fmt,
+                    "model": str(ckpt("sft")),
+                    "samples": 0,
+                    "steps": 0,
+                    "skipped": f"no prompt has answers that {what}",
+                    "filter": {"answers": a.grpo_filter, "by": a.grpo_filter_by, **filtered},
+                }
         # the prompts GRPO sees (variants are made here, not in the bench), one sample a line:
         # `--grpo-prompts` reads them back
         path.mkdir(parents=True, exist_ok=True)
@@ -659,6 +742,7 @@ def summarize(results: dict[str, dict], tok_cpu_s: float) -> tuple[str, dict]:
             "total_cpu_min": round((train_cpu + eval_cpu + tok_cpu_s) / 60, 1),
             "stage_cpu_min": {k: round(v.get("stage_cpu_s", 0.0) / 60, 2) for k, v in st.items()},
             "stage_wall_min": {k: round(v.get("stage_wall_s", 0.0) / 60, 2) for k, v in st.items()},
+            "grpo_skipped": st.get("grpo", {}).get("skipped"),
             "warmup_steps": st.get("warmup", {}).get("steps"),
             "warmup_epochs": st.get("warmup", {}).get("sample_epochs"),
             "n_eval": (e2 or e1 or {}).get("config", {}).get("n"),
@@ -694,7 +778,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from training.data import load_split, select
 
     parser = build_parser()
-    a = parser.parse_args(argv)
+    a = apply_recipe(parser.parse_args(argv))
     if a.bf16 is None:  # on a GPU, its own choice; on the CPU, where it computes bf16
         from training.common import cpu_has_native_bf16, has_cuda, precision_kwargs
 
@@ -779,7 +863,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "prompt: the short one (instruction only, no system turn, no ENVIRONMENT block)",
             "learning rates are a tiny model's, not the paper's (2e-4 SFT, 2e-6 GRPO for an 8B "
             "LoRA)",
-            f"GRPO ran {a.grpo_steps} steps (paper: 800); reward solver time limit "
+            f"GRPO ({a.grpo_recipe} recipe) ran {a.grpo_steps} steps (paper: 800); reward "
+            "solver time limit "
             f"{a.reward_time_limit:g} s, scoring killed after {a.reward_timeout:g} s",
             f"evaluation: temperature {a.eval_temperature:g}, solver time limit "
             f"{a.eval_time_limit:g} s"
@@ -801,6 +886,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"  {_label(k, a)}")
     print()
     print(table)
+    for fmt, rec in summary.items():
+        if rec["grpo_skipped"]:
+            print(f"{fmt}: GRPO skipped ({rec['grpo_skipped']}): after GRPO is the SFT model")
     print(f"JSON: {out / 'demo.json'}")
     return 0
 

@@ -584,13 +584,16 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl"]
     args += ["--families", "footstep", "finger-selection", "--size", "test", "--vocab-size", "512"]
     args += ["--warmup-epochs", "2", "--grpo-steps", "1", "--grpo-batch", "4"]
-    args += ["--grpo-variants", "--grpo-min-p", "0"]
+    args += ["--grpo-recipe", "paper", "--grpo-variants", "--grpo-min-p", "0"]
     args += ["--eval-limit", "2", "--workers", "1", "--eval-time-limit", "10"]
     assert main(args) == 0
     doc = json.loads((out / "demo.json").read_text())
     rec = doc["summary"]["dsl"]
     assert rec["n_eval"] == 2 and 0.0 <= rec["sr_single_grpo"] <= 100.0
     assert doc["settings"]["placeholders"] and doc["settings"]["reword"]
+    # the paper recipe's values where no flag overrides them
+    got = doc["settings"]
+    assert (got["num_generations"], got["grpo_lr"], got["grpo_filter"]) == (4, 2e-4, 0)
     # bf16 autocast by default where the CPU computes bf16 natively, fp32 elsewhere
     assert doc["settings"]["bf16"] is cpu_has_native_bf16()
     assert json.loads((out / "dsl" / "eval_grpo.json").read_text())["records"]
@@ -624,6 +627,47 @@ def test_the_cpu_demo_runs_every_stage_with_placeholders(small_bench, tmp_path):
     # the initial model writes placeholders; asking for a literal-number run in its folder fails
     with pytest.raises(SystemExit):
         main([*args, "--no-placeholders"])
+
+
+def test_the_cpu_demo_grpo_recipes_fill_what_no_flag_gives():
+    """`--grpo-recipe` sets each GRPO setting no flag gives; a flag given wins."""
+    from training.demo_cpu import GRPO_RECIPES, apply_recipe, build_parser
+
+    parse = build_parser().parse_args
+    a = apply_recipe(parse([]))
+    assert a.grpo_recipe == "sharpen"
+    assert {k: getattr(a, k) for k in GRPO_RECIPES["sharpen"]} == GRPO_RECIPES["sharpen"]
+    a = apply_recipe(parse(["--grpo-recipe", "paper", "--grpo-lr", "5e-4", "--grpo-variants"]))
+    assert (a.grpo_lr, a.grpo_variants, a.grpo_steps, a.grpo_min_p) == (5e-4, True, 30, 0.1)
+    a = apply_recipe(parse(["--grpo-filter", "0", "--no-grpo-variants"]))
+    assert (a.grpo_filter, a.grpo_variants, a.num_generations) == (0, False, 8)
+
+
+@pytest.mark.slow
+def test_the_cpu_demo_sharpen_recipe_keeps_the_sft_adapter_when_no_prompt_qualifies(
+    small_bench, tmp_path
+):
+    """The default GRPO recipe samples only prompts whose greedy answer is right. A model after
+    one epoch gets none right, so every group would score alike: GRPO has no gradient, and its
+    checkpoint is the SFT adapter unchanged, with a record that says why."""
+    from training.demo_cpu import main
+
+    out = tmp_path / "sharpen"
+    args = ["--bench", str(small_bench), "--out", str(out), "--formats", "dsl", "--size", "test"]
+    args += ["--vocab-size", "512", "--families", "footstep", "--train-limit", "4"]
+    args += ["--warmup-epochs", "1", "--eval-limit", "1", "--workers", "1"]
+    args += ["--eval-time-limit", "10", "--stages", "tokenizer", "warmup", "sft", "eval_sft"]
+    assert main([*args, "grpo"]) == 0
+    doc = json.loads((out / "demo.json").read_text())
+    assert doc["settings"]["grpo_recipe"] == "sharpen" and doc["settings"]["grpo_variants"]
+    info = json.loads((out / "dsl" / "grpo" / "training_info.json").read_text())
+    assert info["steps"] == 0 and info["samples"] == 0 and "no prompt" in info["skipped"]
+    f = info["filter"]
+    assert (f["answers"], f["by"], f["kept"], f["greedy_right"]) == (8, "sharpen", 0, 0)
+    assert 0 < f["candidates"] <= 4 and "sharpen recipe" in info["label"]
+    name = "adapter_model.safetensors"
+    assert (out / "dsl" / "grpo" / name).read_bytes() == (out / "dsl" / "sft" / name).read_bytes()
+    assert doc["summary"]["dsl"]["grpo_skipped"] == info["skipped"]
 
 
 def test_the_cpu_demo_seed_draws_another_initial_model(small_bench, tmp_path):
