@@ -330,11 +330,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--grpo-recipe",
         default="sharpen",
         choices=tuple(GRPO_RECIPES),
-        help="the GRPO stage's settings, each of which its own flag overrides: sharpen (fresh "
-        "variants, 8 answers sampled to each, only prompts whose greedy answer is right and "
-        "whose samples are right and wrong; 8 generations, 60 steps, lr 1e-3, no min-p) or "
-        "paper (the training prompts, the paper's 4 generations and min-p 0.1; 30 steps, lr "
-        "2e-4) (default: sharpen)",
+        help="the GRPO stage's settings, each of which its own flag overrides (its help gives "
+        "both recipes' values): sharpen (fresh variants, sampled before training; only prompts "
+        "whose greedy answer is right and whose samples are right and wrong) or paper (the "
+        "training prompts with the paper's rollouts) (default: sharpen)",
     )
     p.add_argument("--grpo-steps", type=int, default=None, help=_recipe_help("grpo_steps"))
     p.add_argument("--grpo-lr", type=float, default=None, help=_recipe_help("grpo_lr"))
@@ -616,9 +615,10 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
             if not prompts:
                 # every group would score alike: no advantage, no gradient, no step moves the
                 # policy; the GRPO checkpoint is the SFT adapter, and the record says why
+                reason = f"no prompt has answers that {what}"
                 _log(
-                    f"{fmt}: no prompt has answers that {what}: GRPO has nothing to learn "
-                    "from, so its checkpoint is the SFT adapter unchanged"
+                    f"{fmt}: {reason}: GRPO has nothing to learn from, so its checkpoint is "
+                    "the SFT adapter unchanged"
                 )
                 shutil.copytree(ckpt("sft"), path, dirs_exist_ok=True)
                 return {
@@ -627,7 +627,7 @@ def run_format(fmt: str, a, train: list[dict], sft: list[dict], evals: list[dict
                     "model": str(ckpt("sft")),
                     "samples": 0,
                     "steps": 0,
-                    "skipped": f"no prompt has answers that {what}",
+                    "skipped": reason,
                     "filter": {"answers": a.grpo_filter, "by": a.grpo_filter_by, **filtered},
                 }
         # the prompts GRPO sees (variants are made here, not in the bench), one sample a line:
