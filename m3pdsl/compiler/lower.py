@@ -18,11 +18,15 @@ from m3pdsl.compiler import route
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
+    Ray,
     Region,
     adjacency,
+    ray_sides,
     ring_boxes,
     safe_regions,
     side_boxes,
+    side_ray,
+    split_at_ray,
     split_quadrants,
     turning_centre,
 )
@@ -38,6 +42,9 @@ from m3pdsl.primitives.common import (
 )
 
 DEFAULT_SIDE_WIDTH = 0.2
+# a UAV crossing a pass ray leaves its line at least this fast (a share of the workspace's size,
+# per control-point step): a curve that only touches the line is no crossing (`uav.add_ray_crossings`)
+RAY_MARGIN = 1e-3
 DEFAULT_SAMPLES = 4  # collision points inside each arm link
 RESOLUTION_SHARE = 1 / 16  # default contact spacing: about 13 candidates on a pentagon
 # A grasp must be force closure: the robustness over the tested wrench directions is at least
@@ -87,6 +94,9 @@ class Lowered:
     # chains whose tip holds a contact: the object they grasp (their regions ignore it)
     holding: dict[str, str] = field(default_factory=dict)
     chain_regions: list[Region] | None = None
+    # a witness chain per arm with a fixed base and target (`ik.find_witness`): one region per
+    # link of it joins the arm's regions, and its room (`ik.facets_for_room`) the default facets
+    witnesses: dict[str, ik.Witness] = field(default_factory=dict)
     infeasible: str | None = None  # a reason known before solving (no room for a side box, ...)
     # the regions a UAV visits along the shortest route that meets its instructions
     # (`compiler.route`): where the solver may look for a first solution (`hints`), and the
@@ -149,6 +159,12 @@ def default_segments(agent: ir.UavAgent) -> int:
         for s in ins.sequence:
             n += 3 * s.times if s.kind == "pass" else 5 * s.times
     return n
+
+
+def region_count(mission: ir.Mission) -> int:
+    """The safe regions lowering asks for when the mission gives no `discretize { regions }`:
+    two per obstacle or object, and four more."""
+    return max(4, 2 * (len(mission.obstacles) + len(mission.objects)) + 4)
 
 
 def segment_counts(mission: ir.Mission) -> dict[str, int]:
@@ -246,7 +262,43 @@ def _value_of(classes: _Classes, fixed: dict, node: str) -> np.ndarray | None:
     return None
 
 
-def lower(mission: ir.Mission) -> Lowered:
+def _arm_witnesses(
+    mission: ir.Mission,
+    holding: dict[str, str],
+    classes: _Classes,
+    fixed: dict,
+    blocked: list[shapes.ConvexShape],
+    lower_b: np.ndarray,
+    upper_b: np.ndarray,
+    disc: ir.Discretization,
+) -> dict[str, ik.Witness]:
+    """`ik.find_witness` for every arm whose base and target are fixed and whose tip holds no
+    contact (a held contact is chosen by the solver): without its regions the IRIS cover may
+    miss a thin passage the arm needs (issue 25's shelf), and without its room the default
+    facets may leave the projection clearance none."""
+    out: dict[str, ik.Witness] = {}
+    if len(lower_b) != 2:
+        return out
+    for a in mission.agents:
+        if not isinstance(a, ir.ArmAgent) or a.name in holding:
+            continue
+        base = _value_of(classes, fixed, f"{a.name}.base")
+        target = _value_of(classes, fixed, f"{a.name}.target")
+        if base is None or target is None:
+            continue
+        w = ik.find_witness(
+            a.links, base, target, blocked, lower_b, upper_b, rng_seed=disc.seed or 0
+        )
+        if w is not None:
+            out[a.name] = w
+    return out
+
+
+def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
+    """The flat MIP of a checked mission. `witnesses` adds, for every arm with a fixed base and
+    target, the regions of a witness chain found by sampling joint angles (`_arm_witnesses`):
+    a refinement of the region cover that the paper's formulation (and so the handbook's
+    programs) does not have, which the pipeline asks for when the first MIP has no plan."""
     ws = mission.workspace
     lower_b, upper_b = np.asarray(ws.lower, float), np.asarray(ws.upper, float)
     disc = mission.discretization or ir.Discretization()
@@ -274,7 +326,7 @@ def lower(mission: ir.Mission) -> Lowered:
     t0 = time.perf_counter()
     seeds = [list(map(float, v)) for v in fixed.values()]
     blocked = obs_list + list(objects.values())
-    n_regions = disc.regions or max(4, 2 * len(blocked) + 4)
+    n_regions = disc.regions or region_count(mission)
     regions: list[Region] = []
     # a hand alone picks contacts on its object: nothing moves through free space
     if mission.points or any(not isinstance(a, ir.FingersAgent) for a in mission.agents):
@@ -294,16 +346,31 @@ def lower(mission: ir.Mission) -> Lowered:
             max_regions=max(4, 2 * len(obs_list) + 4) if disc.regions is None else disc.regions,
             rng_seed=disc.seed or 0,
         )
+    # a chain with exact lengths from each free arm's base to its target, clear of what blocks it
+    witnesses = (
+        _arm_witnesses(mission, holding, classes, fixed, blocked, lower_b, upper_b, disc)
+        if witnesses
+        else {}
+    )
     style_regions: dict[tuple, tuple[int, ...]] = {}
-    chain_style: dict[tuple, int] = {}  # the side box's index among `chain_regions`
     reason = None
     for a in mission.agents:
+        # an arm's side instruction is a point of its chain in the strip beyond that side
+        # (`ik.add_chain_side`), no side box: where a box finds no room, only a UAV is refused
+        chained = isinstance(a, ir.ArmAgent | ir.GripperAgent)
         for ins in getattr(a, "instructions", []):
             for s in ins.sequence:
                 key = (s.kind, s.obstacle, s.side.value if s.side else None)
+                shape = obstacles[s.obstacle]
+                if chained and s.kind == "pass":
+                    slo, shi = ik.side_strip_box(shape, s.side.value, lower_b, upper_b)
+                    if np.any(slo > shi):
+                        reason = reason or (
+                            f"no part of the workspace lies {s.side.value} of `{s.obstacle}` "
+                            f"for the {a.modality} `{a.name}` to pass it"
+                        )
                 if key in style_regions:
                     continue
-                shape = obstacles[s.obstacle]
                 if s.kind == "pass":
                     got = side_boxes(
                         shape, s.side.value, s.obstacle, lower_b, upper_b, width, obs_list
@@ -313,26 +380,42 @@ def lower(mission: ir.Mission) -> Lowered:
                     got = ring_boxes(shape, s.obstacle, lower_b, upper_b, width, obs_list)
                     boxes = [] if isinstance(got, str) else list(got)
                 if isinstance(got, str):
-                    reason = reason or got
+                    if not chained:
+                        reason = reason or got
                     continue
                 style_regions[key] = tuple(range(len(regions), len(regions) + len(boxes)))
                 regions.extend(boxes)
                 if chain_regions is not None and s.kind == "pass":
-                    chain_style[key] = len(chain_regions)
                     chain_regions.extend(boxes)
     if style_regions:
         model.log_call("augment_iris_regions")
-    # cut the regions at the axes of every circled obstacle, so ray crossings become transitions
+    # cut the regions where the verifier's rays run, so that crossing one is a transition
+    # between regions: the axes of every circled obstacle, and in 2D the ray of every side a UAV
+    # passes (`primitives.uav`: the style rows count those transitions)
     origin = np.arange(len(regions))
     quadrants: dict[str, np.ndarray] = {}
+    ray_of: dict[tuple, Ray] = {}
+    flown = {
+        _style_key(s)
+        for a in mission.agents
+        if isinstance(a, ir.UavAgent)
+        for ins in a.instructions
+        for s in ins.sequence
+    }
     for key in style_regions:
-        if key[0] != "circle" or key[1] in quadrants:
+        if key[0] == "circle" and key[1] not in quadrants:
+            cut = split_quadrants(regions, turning_centre(obstacles[key[1]]))
+            quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
+            quadrants[key[1]] = cut.quadrant
+        elif key[0] == "pass" and key in flown and len(lower_b) == 2:
+            ray_of[key] = side_ray(obstacles[key[1]], key[2])
+            cut = split_at_ray(regions, ray_of[key])
+            quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
+        else:
             continue
-        cut = split_quadrants(regions, turning_centre(obstacles[key[1]]))
         regions = cut.regions
         origin = origin[cut.parent]
-        quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
-        quadrants[key[1]] = cut.quadrant
+    rays = {key: ray_sides(regions, ray) for key, ray in ray_of.items()}
     pieces = {
         key: tuple(np.flatnonzero(origin == i) for i in idx) for key, idx in style_regions.items()
     }
@@ -346,6 +429,7 @@ def lower(mission: ir.Mission) -> Lowered:
         regions,
         holding=holding,
         chain_regions=chain_regions,
+        witnesses=witnesses,
         region_time_s=region_time,
     )
     if reason is not None:
@@ -358,7 +442,7 @@ def lower(mission: ir.Mission) -> Lowered:
         if isinstance(a, ir.UavAgent):
             path = None
             if a.instructions:
-                path = _uav_route(a, regions, touch, pieces, quadrants, classes, fixed)
+                path = _uav_route(a, regions, touch, pieces, quadrants, rays, classes, fixed)
             n = a.segments or max(default_segments(a), 0 if path is None else len(path))
             tr = uav.add_trajectory(
                 model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
@@ -369,14 +453,22 @@ def lower(mission: ir.Mission) -> Lowered:
             columns[f"{a.name}.start"], columns[f"{a.name}.goal"] = tr.start, tr.goal
         elif isinstance(a, ir.ArmAgent | ir.GripperAgent):
             holds = a.name in holding
+            arm_regions = chain_regions if holds and chain_regions is not None else regions
+            facets = a.facets or ik.DEFAULT_FACETS
+            if a.name in witnesses:
+                w = witnesses[a.name]
+                arm_regions = arm_regions + ik.witness_regions(
+                    w, lower_b, upper_b, f"witness:{a.name}"
+                )
+                facets = a.facets or ik.facets_for_room(w.room)
             chain = ik.add_chain(
                 model,
                 a.name,
                 a.links,
-                chain_regions if holds and chain_regions is not None else regions,
+                arm_regions,
                 lower_b,
                 upper_b,
-                facets=a.facets or ik.DEFAULT_FACETS,
+                facets=facets,
                 samples=DEFAULT_SAMPLES if a.samples is None else a.samples,
                 big_m=disc.big_m,
                 projection_clearance=True,
@@ -505,33 +597,70 @@ def lower(mission: ir.Mission) -> Lowered:
         if a.name in result.chains:
             for i, ins in enumerate(a.instructions):
                 for j, s in enumerate(ins.sequence):
-                    key = (s.kind, s.obstacle, s.side.value)
-                    main = [chain_style[key]] if a.name in holding else pieces[key][0]
-                    ik.add_chain_side(model, f"{a.name}.style{i}.{j}", result.chains[a.name], main)
+                    strip = ik.side_strip_box(obstacles[s.obstacle], s.side.value, lower_b, upper_b)
+                    ik.add_chain_side(
+                        model,
+                        f"{a.name}.style{i}.{j}",
+                        result.chains[a.name],
+                        *strip,
+                        lower_b,
+                        upper_b,
+                    )
             continue
         if a.name not in result.trajectories:
             continue
         traj = result.trajectories[a.name]
+        # one set of crossing columns per ray and per circled obstacle, whichever styles use it
+        counted: dict[tuple, VarBlock] = {}
+        span = float(np.max(upper_b - lower_b))
         for i, ins in enumerate(a.instructions):
             events = []
             for j, s in enumerate(ins.sequence):
-                idx = pieces[(s.kind, s.obstacle, s.side.value if s.side else None)]
+                key = _style_key(s)
                 name = f"{a.name}.style{i}.{j}"
-                if s.kind == "pass":
-                    events.append(
-                        uav.add_pass(model, name, traj, idx[0], (idx[1], idx[2]), s.times)
-                    )
-                else:
-                    events.append(
-                        uav.add_circle(
-                            model, name, traj, quadrants[s.obstacle], s.times, s.direction
+                if s.kind == "circle":
+                    if key not in counted:
+                        counted[key] = uav.add_circle_crossings(
+                            model, f"{a.name}.circle.{s.obstacle}", traj, quadrants[s.obstacle]
                         )
+                    ev = uav.add_circle(
+                        model,
+                        name,
+                        traj,
+                        quadrants[s.obstacle],
+                        s.times,
+                        s.direction,
+                        crossings=counted[key],
                     )
+                elif key in rays:
+                    if key not in counted:
+                        counted[key] = uav.add_ray_crossings(
+                            model,
+                            f"{a.name}.ray.{s.obstacle}.{s.side.value}",
+                            traj,
+                            *rays[key],
+                            ray_of[key].across,
+                            RAY_MARGIN * span,
+                            span,
+                        )
+                    ev = uav.add_ray_pass(model, name, counted[key], s.times)
+                else:
+                    idx = pieces[key]
+                    ev = uav.add_pass(model, name, traj, idx[0], (idx[1], idx[2]), s.times)
+                events.append(ev)
+            switch = None
             for j in range(1, len(events)):
-                uav.add_order(model, f"{a.name}.style{i}.order{j}", events[j - 1], events[j])
+                switch = uav.add_order(
+                    model, f"{a.name}.style{i}.order{j}", events[j - 1], events[j], switch
+                )
 
     _objective(mission, result, classes, fixed)
     return result
+
+
+def _style_key(s: ir.Style) -> tuple:
+    """The regions a style needs are made once per (kind, obstacle, side)."""
+    return (s.kind, s.obstacle, s.side.value if s.side else None)
 
 
 def _uav_route(
@@ -540,6 +669,7 @@ def _uav_route(
     touch: np.ndarray,
     pieces: dict,
     quadrants: dict[str, np.ndarray],
+    rays: dict[tuple, tuple[np.ndarray, np.ndarray]],
     classes: _Classes,
     fixed: dict,
 ) -> list[int] | None:
@@ -550,6 +680,11 @@ def _uav_route(
         for s in ins.sequence:
             if s.kind == "circle":
                 seq.append(route.CircleStyle(quadrants[s.obstacle], s.times, s.direction))
+            elif _style_key(s) in rays:
+                below, above = rays[_style_key(s)]
+                seq.append(
+                    route.RayStyle(frozenset(below.tolist()), frozenset(above.tolist()), s.times)
+                )
             else:
                 main, e0, e1 = (
                     frozenset(p.tolist()) for p in pieces[(s.kind, s.obstacle, s.side.value)]

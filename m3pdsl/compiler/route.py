@@ -1,22 +1,24 @@
 """A route through the safe regions that meets a UAV's spatial instructions: the segment count
 the lowering gives the UAV, and a region assignment the solver can start from.
 
-The MIP decides the region of every Bezier segment; its style rows (`primitives.uav.add_pass`,
-`add_circle`, `add_order`) only look at which region follows which. So a sequence of regions, in
-which each region shares a point with the next, can be searched for directly: a breadth-first
-search over (region, progress of every instruction). The shortest such sequence is the fewest
-segments any trajectory can use, one segment per region visit, and a good default where a fixed
-count per instruction is too few (two circles in a row need more segments than one circle twice,
-since the route has to wrap two rings of small pieces). The search is a heuristic for the
-solver, never a proof: the MIP and the verifier still decide. It is deliberately stricter than
-the MIP about order (no event of a style outside its turn), so every route it returns meets the
-MIP's style rows.
+The MIP decides the region of every Bezier segment; its style rows (`primitives.uav.add_ray_pass`,
+`add_pass`, `add_circle`, `add_order`) only look at which region follows which. So a sequence of
+regions, in which each region shares a point with the next, can be searched for directly: a
+breadth-first search over (region, progress of every instruction). The shortest such sequence is
+the fewest segments any trajectory can use, one segment per region visit, and a good default where
+a fixed count per instruction is too few (two circles in a row need more segments than one circle
+twice, since the route has to wrap two rings of small pieces). The search is a heuristic for the
+solver, never a proof: the MIP and the verifier still decide. It follows the MIP's rows, so every
+route it returns meets them.
 
-Progress of a `circle` is the net number of quarter turns around the obstacle's centre
-(counter-clockwise positive): crossing from quadrant q to q+1 is +1. Every ray is crossed
-net `times` times exactly when that number reaches 4 * `times`. Progress of a `pass` is the
-count of entries into the side box from each end box and exits to each, which the MIP bounds
-the same way (`times` entries, `times` exits, each entry leaving through the other end).
+Progress of a style counts the moves the MIP counts: a 2D `pass` the crossings of its ray (either
+way), a 3D `pass` the entries into its side box from each end box and the exits to each, a
+`circle` the net quarter turns around the obstacle's centre (counter-clockwise positive: from
+quadrant q to q+1 is +1). Every style of every instruction counts every move (one move may count
+for several). An instruction `a then b then c` is in one phase at a time: it moves on from a to b
+once a is complete (as soon as it can: that only widens what may follow), and while it is in a,
+b and c must not yet be complete in the verifier's sense (`may_be_done`: a circle at 4 `times` -
+1 quarter turns may already have swept its angle).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ class CircleStyle:
 
     def event(self, r: int, s: int):
         """The quarter turn of a move from region r to s (+1 or -1), None within a quadrant, or
-        FORBIDDEN for a jump to the opposite quadrant (which `add_circle` forbids)."""
+        FORBIDDEN for a jump to the opposite quadrant (which `add_circle_crossings` forbids)."""
         d = int(self.quadrant[s] - self.quadrant[r]) % 4
         return (None, 1, FORBIDDEN, -1)[d]
 
@@ -50,19 +52,51 @@ class CircleStyle:
         u = state + turn
         return u if abs(u) <= 4 * self.times + 4 else None
 
-    def done(self, state) -> bool:
-        need = 4 * self.times
+    def _reached(self, state, need: int) -> bool:
         if self.direction == "ccw":
             return state >= need
         if self.direction == "cw":
             return state <= -need
         return abs(state) >= need
 
+    def done(self, state) -> bool:
+        return self._reached(state, 4 * self.times)
+
+    def may_be_done(self, state) -> bool:
+        return self._reached(state, 4 * self.times - 1)
+
+
+@dataclass(frozen=True)
+class RayStyle:
+    """A 2D `pass`: the regions touching its ray from either side of the ray's line."""
+
+    below: frozenset[int]
+    above: frozenset[int]
+    times: int
+
+    def initial(self):
+        return 0
+
+    def event(self, r: int, s: int):
+        if (r in self.below and s in self.above) or (r in self.above and s in self.below):
+            return 1
+        return None
+
+    def step(self, state, _):
+        return min(state + 1, self.times)  # crossings beyond `times` do no harm
+
+    def done(self, state) -> bool:
+        return state >= self.times
+
+    may_be_done = done
+
 
 @dataclass(frozen=True)
 class PassStyle:
-    main: frozenset[int]  # the side box's region pieces
-    ends: tuple[frozenset[int], frozenset[int]]  # each end box's pieces
+    """A 3D `pass`: the side box's region pieces and each end box's."""
+
+    main: frozenset[int]
+    ends: tuple[frozenset[int], frozenset[int]]
     times: int
 
     def initial(self):
@@ -80,16 +114,22 @@ class PassStyle:
     def step(self, state, k):
         counts = list(state)
         counts[k] += 1
-        if counts[0] + counts[1] > self.times or counts[2] + counts[3] > self.times:
+        i0, i1, o0, o1 = counts
+        if i0 + i1 > self.times or o0 + o1 > self.times:
             return None
+        if not 0 <= (i0 + i1) - (o0 + o1) <= 1 or o1 > i0 or o0 > i1:
+            return None  # `add_pass`'s prefix rows: alternate, each exit through the other end
         return tuple(counts)
 
     def done(self, state) -> bool:
         i0, i1, o0, o1 = state
         return i0 + i1 == self.times and o0 + o1 == self.times and i0 == o1 and i1 == o0
 
+    def may_be_done(self, state) -> bool:
+        return state[0] + state[1] >= self.times
 
-Style = CircleStyle | PassStyle
+
+Style = CircleStyle | RayStyle | PassStyle
 
 
 def shortest_route(
@@ -104,39 +144,38 @@ def shortest_route(
     n = touch.shape[0]
     neighbours = [np.flatnonzero(touch[r] & (np.arange(n) != r)).tolist() for r in range(n)]
     goal_set = set(goals)
-    init = tuple((0, seq[0].initial()) for seq in instructions)
+    init = tuple((0, tuple(st.initial() for st in seq)) for seq in instructions)
+
+    def advance(phase: int, states, seq) -> int:
+        while phase < len(seq) - 1 and seq[phase].done(states[phase]):
+            phase += 1
+        return phase
 
     def finished(progress) -> bool:
-        return all(
-            phase == len(seq) - 1 and seq[phase].done(state)
-            for (phase, state), seq in zip(progress, instructions, strict=True)
-        )
+        for (phase, states), seq in zip(progress, instructions, strict=True):
+            if advance(phase, states, seq) != len(seq) - 1:
+                return False
+            if not all(st.done(x) for st, x in zip(seq, states, strict=True)):
+                return False
+        return True
 
     def move(progress, r: int, s: int):
         out = []
-        for (phase, state), seq in zip(progress, instructions, strict=True):
-            hits = []
-            for k, style in enumerate(seq):
+        for (phase, states), seq in zip(progress, instructions, strict=True):
+            phase = advance(phase, states, seq)
+            new = []
+            for style, state in zip(seq, states, strict=True):
                 ev = style.event(r, s)
                 if ev is FORBIDDEN:
                     return None
                 if ev is not None:
-                    hits.append((k, ev))
-            if not hits:
-                out.append((phase, state))
-                continue
-            if len(hits) > 1:
-                return None  # one move may not count for two styles
-            k, arg = hits[0]
-            if k == phase:
-                state = seq[k].step(state, arg)
-            elif k == phase + 1 and seq[phase].done(state):
-                phase, state = k, seq[k].step(seq[k].initial(), arg)
-            else:
+                    state = style.step(state, ev)
+                    if state is None:
+                        return None
+                new.append(state)
+            if any(seq[k].may_be_done(new[k]) for k in range(phase + 1, len(seq))):
                 return None
-            if state is None:
-                return None
-            out.append((phase, state))
+            out.append((phase, tuple(new)))
         return tuple(out)
 
     parent: dict = {}

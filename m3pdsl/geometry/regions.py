@@ -363,3 +363,109 @@ def split_quadrants(regions: list[Region], centre, min_radius: float = 1e-6) -> 
             quadrant.append(q)
             parent.append(i)
     return Quadrants(out, np.asarray(quadrant, np.int64), np.asarray(parent, np.int64), c)
+
+
+@dataclass(frozen=True)
+class Ray:
+    """The ray `pass SIDE of O` is counted on in 2D (`verify.uav`): from O's centre (the mean of
+    its vertices) along `axis` toward `sign`, from where it leaves O (`face`, a distance from the
+    centre) to the workspace wall. It lies on the line `x[across] = centre[across]`."""
+
+    centre: np.ndarray
+    axis: int
+    sign: int
+    face: float
+
+    @property
+    def across(self) -> int:
+        return 1 - self.axis
+
+    @property
+    def value(self) -> float:
+        return float(self.centre[self.across])
+
+
+def side_ray(obstacle: ConvexShape, side: str) -> Ray:
+    axis, sign = _SIDE_AXES_2D[side]
+    c = np.asarray(obstacle.vertices, float).mean(axis=0)
+    e = np.zeros(2)
+    e[axis] = sign
+    ae = obstacle.A @ e
+    out = ae > 0
+    face = float(np.min((obstacle.b[out] - obstacle.A[out] @ c) / ae[out]))
+    return Ray(c, axis, sign, face)
+
+
+def _on_line(region: Region, ray: Ray, tol: float) -> tuple[float, float, float] | None:
+    """Where a 2D region meets the ray's line: (lowest, highest signed offset of its vertices
+    from the line, position along the ray of the middle of the common part), or None when the
+    region keeps off the line."""
+    V = region_vertices(region)
+    d = V[:, ray.across] - ray.value
+    along = ray.sign * (V[:, ray.axis] - ray.centre[ray.axis])
+    lo, hi = float(d.min()), float(d.max())
+    if lo > tol or hi < -tol:
+        return None
+    on = list(along[np.abs(d) <= tol])
+    neg, pos = np.flatnonzero(d < -tol), np.flatnonzero(d > tol)
+    for i in neg:
+        t = d[i] / (d[i] - d[pos])
+        on.extend(along[i] + t * (along[pos] - along[i]))
+    return lo, hi, 0.5 * (min(on) + max(on))
+
+
+@dataclass(frozen=True)
+class RayCut:
+    """Regions after `split_at_ray`; `parent[i]` is the index, before the cut, of region i."""
+
+    regions: list[Region]
+    parent: np.ndarray
+
+
+def split_at_ray(
+    regions: list[Region], ray: Ray, min_radius: float = 1e-6, tol: float = 1e-9
+) -> RayCut:
+    """Cut every 2D region that straddles the ray's line where the ray runs (beyond the obstacle
+    on its side) into its two full-dimensional halves. A curve that stays in its segments'
+    regions can then cross the ray only where one segment's region lies on one side of the line
+    and the next segment's on the other: ray crossings become region transitions (`ray_sides`).
+    A region meets the line on one side of a convex obstacle only, so the regions that meet it
+    on the other side are left whole. A half thinner than `min_radius` is dropped."""
+    out: list[Region] = []
+    parent: list[int] = []
+    for i, r in enumerate(regions):
+        pieces = [r]
+        met = _on_line(r, ray, tol)
+        if met is not None and met[0] < -tol and met[1] > tol and met[2] > 0:
+            halves = []
+            for s in (1.0, -1.0):  # x[across] <= value, then >= value
+                row = np.zeros((1, r.dim))
+                row[0, ray.across] = s
+                halves.append(
+                    Region(
+                        np.vstack([r.A, row]), np.r_[r.b, s * ray.value], f"{r.label}|{'<>'[s < 0]}"
+                    )
+                )
+            # a sliver half is dropped, not kept inside its whole region: the curve could cross
+            # the ray in it uncounted
+            pieces = [h for h in halves if h.chebyshev_center()[1] > min_radius] or [r]
+        out.extend(pieces)
+        parent.extend([i] * len(pieces))
+    return RayCut(out, np.asarray(parent, np.int64))
+
+
+def ray_sides(regions: list[Region], ray: Ray, tol: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    """The regions that touch the ray from below its line (`x[across] <= value`) and from above
+    it, after `split_at_ray`: a curve crosses the ray exactly where it goes from a region of one
+    set into one of the other (they share a point only on the ray)."""
+    below, above = [], []
+    for i, r in enumerate(regions):
+        met = _on_line(r, ray, tol)
+        if met is None or met[2] <= 0:
+            continue
+        lo, hi, _ = met
+        if hi <= tol:
+            below.append(i)
+        elif lo >= -tol:
+            above.append(i)
+    return np.asarray(below, np.int64), np.asarray(above, np.int64)

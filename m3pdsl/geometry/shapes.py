@@ -120,3 +120,20 @@ def distance_to_point(shape: ConvexShape, p) -> float:
     t = np.clip(np.einsum("ij,ij->i", x - v, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
     closest = v + t[:, None] * e
     return float(np.min(np.linalg.norm(closest - x, axis=1)))
+
+
+SIDES_2D = ("left", "right", "above", "below")
+
+
+def side_strip(shape: ConvexShape, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """The half-strip beyond `side` of the shape's bounding box, as (lower, upper) corners."""
+    if side not in SIDES_2D:
+        raise ValueError(f"unknown side {side!r}; use one of {', '.join(SIDES_2D)}")
+    olo, ohi = shape.bounds()
+    lo, hi = olo.astype(float), ohi.astype(float)
+    axis = 0 if side in ("left", "right") else 1
+    if side in ("left", "below"):
+        lo[axis], hi[axis] = -np.inf, olo[axis]
+    else:
+        lo[axis], hi[axis] = ohi[axis], np.inf
+    return lo, hi

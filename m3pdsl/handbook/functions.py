@@ -24,13 +24,17 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from m3pdsl.compiler.lower import MIN_ROBUSTNESS, default_resolution
+from m3pdsl.compiler.lower import MIN_ROBUSTNESS, RAY_MARGIN, default_resolution
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
+    Ray,
+    ray_sides,
     ring_boxes,
     safe_regions,
     side_boxes,
+    side_ray,
+    split_at_ray,
     split_quadrants,
     turning_centre,
 )
@@ -236,11 +240,22 @@ def generate_iris_regions(
 
 @api
 def augment_iris_regions(
-    iris_regions: Any, obstacle_map: Mapping[str, Any], styles: Any, side_width: float
+    iris_regions: Any,
+    obstacle_map: Mapping[str, Any],
+    styles: Any,
+    side_width: float,
+    *,
+    rays: Any = None,
 ) -> tuple[list[SafeRegion], SpatialStyles]:
     """Add the side boxes of every spatial instruction: for a pass a box along the side and one
     at each end of it, for a circle four boxes around the obstacle (and every region cut at the
-    obstacle's axes, so the turns can be counted).
+    obstacle's axes, so the turns can be counted). In 2D every region is also cut where the ray
+    of a pass style runs (from the obstacle's centre out through that side, as the verifier
+    counts it), so that a UAV's crossings of it are transitions between regions.
+
+    `rays` (keyword, optional) names the pass styles whose rays the regions are cut at: the
+    indices of the styles (in `styles`) or the styles themselves; by default every pass style's
+    (a UAV's pass needs its ray, an arm's only its side, ``[]`` leaves the regions uncut).
 
     Returns ``(iris_regions, styles)``: the regions with the boxes appended and the styles with
     their region indices. The styles list given is filled in place (and returned), so a program
@@ -256,7 +271,17 @@ def augment_iris_regions(
         work = styles
         if any(x.augmented for x in styles):
             work = SpatialStyles(
-                dataclasses.replace(x, main=None, ends=None, quadrant=None, num_regions=None)
+                dataclasses.replace(
+                    x,
+                    main=None,
+                    ends=None,
+                    quadrant=None,
+                    num_regions=None,
+                    strip=None,
+                    refused=None,
+                    ray=None,
+                    sides=None,
+                )
                 for x in styles
             )
     else:
@@ -265,6 +290,7 @@ def augment_iris_regions(
     if not width > 0:
         raise HandbookError(f"side_width must be positive, got {side_width!r}")
     boxes: dict[tuple, tuple[int, ...]] = {}
+    refused: dict[tuple, str] = {}  # pass styles whose side box finds no room
     for st in work:
         if st.obstacle not in shape_of:
             raise HandbookError(f"style for {st.obstacle!r}: no such obstacle in obstacle_map")
@@ -283,28 +309,71 @@ def augment_iris_regions(
             got = ring_boxes(shape, st.obstacle, lo, hi, width, obs)
             new = [] if isinstance(got, str) else list(got)
         if isinstance(got, str):
+            if st.relation == "pass" and lo.size == 2:
+                # an arm needs no box, only the strip (`ik.add_chain_side`): a UAV that follows
+                # this style is refused in add_spatial_relation_constraints, as in the lowering
+                refused[key] = got
+                continue
             raise HandbookError(got)
         boxes[key] = tuple(range(len(regions), len(regions) + len(new)))
         regions.extend(new)
+    # cut the regions where the verifier's rays run, in the order of the styles, as the
+    # compiler's lowering does: the axes of every circled obstacle, and in 2D the ray of every
+    # pass style in `rays` (`primitives.uav`: the style rows count those transitions)
+    cut_at = _ray_keys(work, rays) if lo.size == 2 else set()
     origin = np.arange(len(regions))
     quadrants: dict[str, np.ndarray] = {}
+    ray_of: dict[tuple, Ray] = {}
     for st in work:
-        if st.relation != "circle" or st.obstacle in quadrants:
+        key = (st.relation, st.obstacle, st.side)
+        if st.relation == "circle" and st.obstacle not in quadrants:
+            cut = split_quadrants(regions, turning_centre(shape_of[st.obstacle]))
+            quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
+            quadrants[st.obstacle] = cut.quadrant
+        elif st.relation == "pass" and key in cut_at and key in boxes and key not in ray_of:
+            ray_of[key] = side_ray(shape_of[st.obstacle], st.side)
+            cut = split_at_ray(regions, ray_of[key])
+            quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
+        else:
             continue
-        cut = split_quadrants(regions, turning_centre(shape_of[st.obstacle]))
         regions = cut.regions
         origin = origin[cut.parent]
-        quadrants = {k: q[cut.parent] for k, q in quadrants.items()}
-        quadrants[st.obstacle] = cut.quadrant
+    sides = {key: ray_sides(regions, ray) for key, ray in ray_of.items()}
     for st in work:
         st.num_regions = len(regions)
         if st.relation == "pass":
-            idx = boxes[(st.relation, st.obstacle, st.side)]
-            pieces = [tuple(int(j) for j in np.flatnonzero(origin == i)) for i in idx]
+            key = (st.relation, st.obstacle, st.side)
+            st.ray, st.sides = ray_of.get(key), sides.get(key)
+            if lo.size == 2:
+                st.strip = ik.side_strip_box(shape_of[st.obstacle], st.side, lo, hi)
+            if key in refused:
+                st.main, st.ends, st.refused = None, None, refused[key]
+                continue
+            pieces = [tuple(int(j) for j in np.flatnonzero(origin == i)) for i in boxes[key]]
             st.main, st.ends = pieces[0], (pieces[1], pieces[2])
         else:
             st.quadrant = quadrants[st.obstacle]
     return [SafeRegion(r) for r in regions], work
+
+
+def _ray_keys(work: list[SpatialStyle], rays: Any) -> set[tuple]:
+    """The (relation, obstacle, side) of the pass styles `augment_iris_regions` cuts at."""
+    if rays is None:
+        chosen = list(work)
+    else:
+        if isinstance(rays, SpatialStyle | int | np.integer):
+            rays = [rays]
+        chosen = []
+        for r in rays:
+            if isinstance(r, SpatialStyle):
+                chosen.append(r)
+            elif isinstance(r, int | np.integer) and not isinstance(r, bool):
+                if not 0 <= r < len(work):
+                    raise HandbookError(f"rays: no style {r!r} among the {len(work)} styles")
+                chosen.append(work[int(r)])
+            else:
+                raise HandbookError(f"rays: {r!r} is neither a style nor a style's index")
+    return {(x.relation, x.obstacle, x.side) for x in chosen if x.relation == "pass"}
 
 
 @api
@@ -778,7 +847,8 @@ def _active_styles(styles: Any) -> list[SpatialStyle]:
 @api
 def add_spatial_relation_constraints(H: Any, styles: Any) -> list[cp.Constraint]:
     """The spatial instructions: a UAV passes each styled obstacle on its side (through the side
-    box, from one end box to the other) or circles it; an arm has a link in the side box."""
+    box, from one end box to the other) or circles it; an arm has a point of its chain in the
+    strip beyond that side of the obstacle (inside the workspace)."""
     s = current()
     active = _active_styles(styles)
     n0 = len(s.model.constraint_blocks)
@@ -816,14 +886,63 @@ def _spatial_relations(s: Session, H: Any, active: list[SpatialStyle]) -> None:
                 )
             name = _scope(s, f"{agent.name}.style.{st.obstacle}")
             if agent.kind == "uav":
-                if st.relation == "pass":
-                    uav.add_pass(s.model, name, traj, st.main, st.ends, st.times)
-                else:
-                    uav.add_circle(s.model, name, traj, st.quadrant, st.times, st.direction)
+                if st.relation == "pass" and st.main is None:
+                    raise HandbookError(st.refused or f"style {st!r} has no side boxes")
+                _uav_style(s, agent, traj, name, st)
             elif st.relation == "pass":
-                ik.add_chain_side(s.model, name, chain, st.main)
+                if st.strip is None:
+                    raise HandbookError(f"style {st!r}: an arm passes sides in a 2D workspace")
+                if np.any(st.strip[0] > st.strip[1]):
+                    raise HandbookError(
+                        f"no part of the workspace lies {st.side} of `{st.obstacle}` for the "
+                        f"arm `{agent.name}` to pass it"
+                    )
+                lo, hi = _workspace(s, "add_spatial_relation_constraints")
+                ik.add_chain_side(s.model, name, chain, *st.strip, lo, hi)
             else:
                 raise HandbookError(f"an arm cannot circle {st.obstacle!r}: only side styles")
+
+
+def _uav_style(s: Session, agent: Agent, traj: uav.Trajectory, name: str, st: SpatialStyle) -> None:
+    """One style of a UAV, as the compiler's lowering writes it: one set of crossing columns
+    per ray and per circled obstacle (kept with the agent, whichever styles and calls use it),
+    a 2D pass counted on its ray, a 3D pass through its side box, a circle by its quarter
+    turns."""
+    counted: dict[tuple, VarBlock] = agent.data.setdefault("crossings", {})
+    if st.relation == "circle":
+        key = ("circle", st.obstacle, np.asarray(st.quadrant).tobytes())
+        if key not in counted:
+            counted[key] = uav.add_circle_crossings(
+                s.model, _scope(s, f"{agent.name}.circle.{st.obstacle}"), traj, st.quadrant
+            )
+        uav.add_circle(
+            s.model,
+            name,
+            traj,
+            st.quadrant,
+            st.times,
+            st.direction,
+            crossings=counted[key],
+        )
+    elif st.ray is not None and st.sides is not None:
+        below, above = st.sides
+        key = ("ray", st.obstacle, st.side, below.tobytes(), above.tobytes())
+        if key not in counted:
+            lo, hi = _workspace(s, "add_spatial_relation_constraints")
+            span = float(np.max(hi - lo))
+            counted[key] = uav.add_ray_crossings(
+                s.model,
+                _scope(s, f"{agent.name}.ray.{st.obstacle}.{st.side}"),
+                traj,
+                below,
+                above,
+                st.ray.across,
+                RAY_MARGIN * span,
+                span,
+            )
+        uav.add_ray_pass(s.model, name, counted[key], st.times)
+    else:
+        uav.add_pass(s.model, name, traj, st.main, st.ends, st.times)
 
 
 @api

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from m3pdsl.geometry import shapes
-from m3pdsl.geometry.regions import Region
+from m3pdsl.geometry.regions import Ray, Region
 from m3pdsl.handbook.session import HandbookError
 
 
@@ -213,7 +213,11 @@ def parse_obstacle_map(obstacle_map: Any, dim: int) -> list[ObstacleSpec]:
 class SpatialStyle:
     """One spatial instruction of the obstacle map and, once :func:`augment_iris_regions` has
     run, the regions that encode it: for a pass the side box ``main`` and its ``ends`` (each
-    the indices of the pieces it became), for a circle the ``quadrant`` of every region."""
+    the indices of the pieces it became; None, with the reason in ``refused``, where the box
+    finds no room) and in 2D the ``strip`` an arm's chain must reach (``ik.side_strip_box``)
+    and, where the regions were cut at it, the ``ray`` a UAV's pass is counted on
+    (``geometry.regions.side_ray``) with the regions that touch it from either ``sides`` of its
+    line (``ray_sides``: below, above); for a circle the ``quadrant`` of every region."""
 
     obstacle: str
     relation: str
@@ -224,6 +228,10 @@ class SpatialStyle:
     ends: tuple[tuple[int, ...], tuple[int, ...]] | None = None
     quadrant: np.ndarray | None = None
     num_regions: int | None = None
+    strip: tuple[np.ndarray, np.ndarray] | None = None
+    refused: str | None = None
+    ray: Ray | None = None
+    sides: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def augmented(self) -> bool:

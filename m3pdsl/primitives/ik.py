@@ -30,6 +30,22 @@ Projection: a relaxed chain's links may be off by the length error, so the chain
 directions and exact lengths (the arm a controller would realise) drifts from the base outward,
 by at most `length_error_bound(facets)` times the arc length at each point. `projection_clearance`
 adds exactly that to each point's margin, so the projected chain is collision-free as well.
+
+Side instructions (`pass left of NAME`, `add_chain_side`): some collision point of the chain (a
+pivot or an interior sample point) lies in the half-strip beyond that side of the obstacle's
+bounding box, clipped to the workspace (`side_strip_box`), picked by one binary per point with
+big-M box rows. This is the arm verifier's test on the solved pivots; whether the chain keeps
+clear of the obstacle stays with its regions, so the strip needs no side box among them.
+
+Witness: IRIS regions grown from a few seeds can leave a thin passage out of every region (the
+chain reaching over a shelf's corner, issue 25), and a margin that grows with the arc length can
+leave a chain that passes close to an obstacle far from the base no room at 16 facets. Neither
+says the mission has no plan. `find_witness` samples joint angles (the last two links closing on
+the target) for a chain with exact lengths, clear of every obstacle; `witness_regions` gives one
+convex region per link of it (the workspace cut by a separating line per obstacle), and
+`facets_for_room` the fewest facets whose margin still fits in them. With both, the witness
+itself satisfies every row of the chain (base and target fixed, no side instruction), so that
+MIP is feasible whenever a witness is found whose room needs no more than 128 facets.
 """
 
 from __future__ import annotations
@@ -39,17 +55,35 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from m3pdsl.geometry.regions import Region
+from m3pdsl.geometry.regions import Region, box_region
+from m3pdsl.geometry.shapes import ConvexShape, side_strip
 from m3pdsl.model import FlatModel, VarBlock
-from m3pdsl.primitives.common import add_fixed, add_triplets, stack_regions, tight_big_m
+from m3pdsl.primitives.common import (
+    add_fixed,
+    add_membership,
+    add_triplets,
+    stack_regions,
+    tight_big_m,
+)
 
 DEFAULT_FACETS = 16
 """Rotation facets when a mission gives none: link lengths within 2.0%, and the fewest facets with
 which `projection_clearance` solved every problem of `benchmarks/ik_facets.py` (9 of 9; 6 of 9 at
 8 facets, 8 of 9 at 12) at about the same solve time (median 0.07 s with CVXPY + HiGHS against
-0.05 s at 8; 0.13 s at 32)."""
+0.05 s at 8; 0.13 s at 32). The lowering raises it where an arm's witness chain needs more
+(`facets_for_room`)."""
 
 ROTATION_FORMULATIONS = ("hull", "bigm")
+
+FACET_LADDER = (16, 24, 32, 48, 64, 96, 128)
+"""The facet counts `facets_for_room` picks from: the first whose projection clearance fits the
+room a witness chain has (16 is `DEFAULT_FACETS`; 128 keeps links within 0.03%)."""
+
+ROOM_SHARE = 0.95
+"""The share of a witness chain's room that the link-length error may take (`facets_for_room`):
+the rest keeps the witness strictly inside its regions, away from the solver's tolerances."""
+
+WITNESS_SAMPLES = 4096
 
 
 def length_ratio_bounds(facets: int) -> tuple[float, float]:
@@ -445,17 +479,46 @@ def add_base_target(model: FlatModel, name: str, chain: Chain, base=None, target
         model.log_call("add_base_target_constraints")
 
 
-def add_chain_side(model: FlatModel, name: str, chain: Chain, regions) -> None:
-    """At least one sub-segment of the chain lies in one of `regions` (the indices, among the
-    chain's regions, of a side box and any pieces a cut split it into): the paper's
-    `add_spatial_relation_constraints` for arms, e.g. "style": "top"."""
-    R = chain.H.shape[1]
-    idx = np.atleast_1d(np.asarray(regions, np.int64))
-    if idx.size == 0 or idx.min() < 0 or idx.max() >= R:
-        raise ValueError(f"region indices {idx.tolist()} are not among the chain's {R} regions")
-    cols = chain.H.index[:, idx].reshape(-1)
-    add_triplets(model, name, np.zeros(cols.size, np.int64), cols, np.ones(cols.size), 1, ">=", 1)
+def side_strip_box(shape: ConvexShape, side: str, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """The half-strip beyond `side` of `shape`'s bounding box (`shapes.side_strip`, what the
+    arm verifier tests) clipped to the workspace box `[lower, upper]`, as (lower, upper)
+    corners; empty (some lower corner above its upper) where no part of the workspace lies on
+    that side."""
+    lo, hi = side_strip(shape, side)
+    return np.maximum(lo, np.asarray(lower, float)), np.minimum(hi, np.asarray(upper, float))
+
+
+def add_chain_side(
+    model: FlatModel, name: str, chain: Chain, strip_lower, strip_upper, lower, upper
+) -> VarBlock:
+    """Some collision point of the chain (a pivot or an interior sample point, `points_columns`)
+    lies in the box `[strip_lower, strip_upper]` (`side_strip_box`): the paper's
+    `add_spatial_relation_constraints` for arms, e.g. "style": "left" for `pass left of NAME`.
+
+    One binary `S[q]` per point picks the point that is in the box, `sum_q S[q] >= 1`, with
+    `common.add_membership`'s big-M rows (the tight M from the workspace box `[lower, upper]`,
+    the pivots' own bounds). This is the arm verifier's side check (`verify.arm`): it tests the
+    solved pivots themselves, not their projection onto exact link lengths, so the box needs no
+    margin; it asks a point only where the verifier accepts any point of a link, so a chain whose
+    link crosses the strip between two sample points is not found. Whether the chain keeps clear
+    of the obstacles is left to its regions (`add_chain`). Returns S, shape (points, 1)."""
+    slo, shi = np.asarray(strip_lower, float), np.asarray(strip_upper, float)
+    if slo.shape != (2,) or shi.shape != (2,) or not np.all(np.isfinite(np.r_[slo, shi])):
+        raise ValueError(
+            f"the side strip of `{name}` must be a finite planar box, got [{slo}, {shi}]"
+        )
+    if np.any(slo > shi):
+        raise ValueError(f"the side strip of `{name}` is empty: [{slo}, {shi}]")
+    pts = chain.points_columns()
+    S = model.add_vars(f"{name}.S", (pts.shape[0], 1), kind="binary")
+    strip = box_region(slo, shi, f"strip:{name}")
+    add_membership(model, f"{name}.in_strip", pts[:, None, :], S, [strip], lower, upper)
+    n = pts.shape[0]
+    add_triplets(
+        model, f"{name}.some", np.zeros(n, np.int64), S.index[:, 0], np.ones(n), 1, ">=", 1
+    )
     model.log_call("add_spatial_relation_constraints")
+    return S
 
 
 def add_chain_posture(model: FlatModel, name: str, chain: Chain, weight: float) -> None:
@@ -483,3 +546,202 @@ def add_chain_posture(model: FlatModel, name: str, chain: Chain, weight: float) 
         )
     model.log_call("add_objective")
     model.add_linear_objective(name, [(t, 1.0)], weight)
+
+
+# --------------------------------------------------------------------------------------------
+# a witness chain: exact link lengths, clear of the obstacles, found by sampling joint angles
+
+
+@dataclass(frozen=True)
+class Witness:
+    """A chain with exact link lengths from base to target, found without the MIP.
+
+    `gaps[i]` is a lower bound on how far link i keeps from every obstacle (the gap along the
+    best separating axis, `segment_gaps`) and its pivots from the workspace walls; `room` the
+    largest relative link-length error its points could absorb, `min_i gaps[i] / reach[i]`
+    with `reach[i]` the arc length from the base to the far end of link i (`chain_room`);
+    `axes` and `offsets` give, per link and obstacle, the separating line
+    `axes . x <= offsets` that keeps the link on its side with at least its gap
+    (`witness_regions`)."""
+
+    pivots: np.ndarray  # (L+1, 2)
+    gaps: np.ndarray  # (L,)
+    room: float
+    axes: np.ndarray  # (L, obstacles, 2)
+    offsets: np.ndarray  # (L, obstacles)
+
+    @property
+    def clearance(self) -> float:
+        return float(self.gaps.min())
+
+
+def segment_gaps(
+    p0: np.ndarray, p1: np.ndarray, shape
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For segments `p0 p1` (arrays of shape (..., 2)) and a convex polygon, the separation along
+    the best axis among the polygon's face normals and the segment's normal (> 0: apart by at
+    least that much, a lower bound on the Euclidean distance), that axis `a` (unit) and the
+    offset `c` with `a . x <= c` on the whole polygon's far side: the segment satisfies
+    `a . x <= c - gap`."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    A = np.asarray(shape.A, float)
+    faces = A / np.linalg.norm(A, axis=1)[:, None]  # (m, 2)
+    d = p1 - p0
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    nn = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.where(nn > 1e-12, n / np.maximum(nn, 1e-300), faces[0])
+    axes = np.concatenate(
+        [np.broadcast_to(faces, p0.shape[:-1] + faces.shape), n[..., None, :]], axis=-2
+    )  # (..., m+1, 2)
+    V = np.asarray(shape.vertices, float)
+    ov = np.einsum("...kc,vc->...kv", axes, V)
+    omin, omax = ov.min(axis=-1), ov.max(axis=-1)
+    s0 = np.einsum("...kc,...c->...k", axes, p0)
+    s1 = np.einsum("...kc,...c->...k", axes, p1)
+    smin, smax = np.minimum(s0, s1), np.maximum(s0, s1)
+    below = omin - smax  # the segment below the polygon along the axis
+    above = smin - omax
+    gap_k = np.maximum(below, above)
+    k = np.argmax(gap_k, axis=-1)
+
+    def take(x):
+        return np.take_along_axis(x, k[..., None], axis=-1)[..., 0]
+
+    gap = take(gap_k)
+    flip = take(above) > take(below)
+    a = np.take_along_axis(axes, k[..., None, None], axis=-2)[..., 0, :]
+    a = np.where(flip[..., None], -a, a)
+    c = np.where(flip, -take(omax), take(omin))
+    return gap, a, c
+
+
+def link_gaps(pivots: np.ndarray, obstacles: Sequence, lower, upper) -> np.ndarray:
+    """`Witness.gaps` of chains `pivots` (..., L+1, 2), shape (..., L): per link the smallest
+    separating-axis gap to any obstacle and of its two pivots to the workspace walls."""
+    P = np.asarray(pivots, float)
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    wall = np.minimum(P - lo, hi - P).min(axis=-1)
+    g = np.minimum(wall[..., :-1], wall[..., 1:])
+    for o in obstacles:
+        g = np.minimum(g, segment_gaps(P[..., :-1, :], P[..., 1:, :], o)[0])
+    return g
+
+
+def chain_room(gaps: np.ndarray, links: Sequence[float]) -> np.ndarray:
+    """`Witness.room` from `link_gaps`: `min_i gaps[i] / reach[i]`. A relaxed chain whose
+    links err by at most this much relative to their lengths needs, at each collision point of
+    link i, a margin `err * arc <= err * reach[i] <= gaps[i]` (`projection_clearance`), which
+    the witness has in its own regions; negative where a link meets an obstacle or a wall."""
+    reach = np.cumsum(np.asarray(links, float))
+    return (np.asarray(gaps, float) / reach).min(axis=-1)
+
+
+def close_chains(links: Sequence[float], base, target, angles: np.ndarray) -> np.ndarray:
+    """Chains with exact `links` from `base` to `target`, shape (n, L+1, 2): the first L-2 links
+    at the absolute `angles` (n, L-2), the last two closing on the target by two-link IK (both
+    elbows; draws from which the target is out of their reach are dropped)."""
+    lengths = np.asarray(links, float)
+    b, t = np.asarray(base, float).reshape(2), np.asarray(target, float).reshape(2)
+    L = lengths.size
+    if L == 1:
+        ok = abs(np.linalg.norm(t - b) - lengths[0]) <= 1e-9 * max(1.0, lengths[0])
+        return np.stack([b, t])[None] if ok else np.empty((0, 2, 2))
+    th = np.asarray(angles, float)
+    if th.ndim != 2 or th.shape[1] != L - 2:
+        raise ValueError(f"angles must have shape (n, {L - 2}), got {th.shape}")
+    n = th.shape[0]
+    steps = lengths[: L - 2, None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
+    head = b + np.concatenate([np.zeros((n, 1, 2)), np.cumsum(steps, axis=1)], axis=1)
+    p = head[:, -1]
+    d = t - p
+    r = np.linalg.norm(d, axis=1)
+    l1, l2 = lengths[-2], lengths[-1]
+    ok = (r <= l1 + l2) & (r >= abs(l1 - l2)) & (r > 1e-12)
+    head, p, d, r = head[ok], p[ok], d[ok], r[ok]
+    a = (l1**2 - l2**2 + r**2) / (2.0 * r)
+    h = np.sqrt(np.maximum(l1**2 - a**2, 0.0))
+    e = d / r[:, None]
+    nrm = np.column_stack([-e[:, 1], e[:, 0]])
+    out = []
+    for sign in (1.0, -1.0):
+        elbow = p + a[:, None] * e + sign * h[:, None] * nrm
+        tip = np.broadcast_to(t, elbow.shape)
+        out.append(np.concatenate([head, elbow[:, None], tip[:, None]], axis=1))
+    return np.concatenate(out, axis=0)
+
+
+def _free_angles(chains: np.ndarray) -> np.ndarray:
+    """The absolute angles of the first L-2 links of `chains` (n, L+1, 2)."""
+    d = np.diff(chains[:, :-2], axis=1)
+    return np.arctan2(d[..., 1], d[..., 0])
+
+
+def find_witness(
+    links: Sequence[float],
+    base,
+    target,
+    obstacles: Sequence,
+    lower,
+    upper,
+    samples: int = WITNESS_SAMPLES,
+    rng_seed: int = 0,
+    rounds: int = 3,
+) -> Witness | None:
+    """A clear chain with exact `links` from `base` to `target`: the most `chain_room` among
+    `close_chains` from `samples` uniform draws of the free joint angles, then `rounds` of draws
+    around the best so far, each with half the spread; None if every chain drawn meets an
+    obstacle or a wall. Deterministic for the same inputs."""
+    lengths = np.asarray(links, float).reshape(-1)
+    free = max(lengths.size - 2, 0)
+    rng = np.random.default_rng(rng_seed)
+
+    def best_of(chains):
+        if chains.shape[0] == 0:
+            return None, -np.inf
+        room = chain_room(link_gaps(chains, obstacles, lower, upper), lengths)
+        k = int(np.argmax(room))
+        return chains[k], float(room[k])
+
+    n = samples if free else 1
+    best, room = best_of(close_chains(lengths, base, target, rng.uniform(0, 2 * np.pi, (n, free))))
+    spread = 0.25
+    for _ in range(rounds if best is not None and free else 0):
+        centre = _free_angles(best[None])[0]
+        th = centre + rng.normal(0.0, spread, (max(samples // 8, 1), free))
+        spread *= 0.5
+        more, r = best_of(close_chains(lengths, base, target, th))
+        if r > room:
+            best, room = more, r
+    if best is None or not room > 0:
+        return None
+    L = lengths.size
+    axes = np.zeros((L, len(obstacles), 2))
+    offsets = np.zeros((L, len(obstacles)))
+    for j, o in enumerate(obstacles):
+        _, axes[:, j], offsets[:, j] = segment_gaps(best[:-1], best[1:], o)
+    gaps = link_gaps(best, obstacles, lower, upper)
+    return Witness(best, gaps, room, axes, offsets)
+
+
+def witness_regions(witness: Witness, lower, upper, label: str) -> list[Region]:
+    """One convex region per link of `witness`: the workspace box cut by each obstacle's
+    separating line (`Witness.axes`), so the region holds the whole link with its gap
+    (`Witness.gaps`) to every face and meets no obstacle's interior."""
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    eye = np.eye(2)
+    out = []
+    for i in range(witness.pivots.shape[0] - 1):
+        A = np.vstack([eye, -eye, witness.axes[i]])
+        b = np.concatenate([hi, -lo, witness.offsets[i]])
+        out.append(Region(A, b, f"{label}:{i}"))
+    return out
+
+
+def facets_for_room(room: float) -> int:
+    """The fewest facets of `FACET_LADDER` whose length error (`length_error_bound`) is at most
+    `ROOM_SHARE` of a witness's `room`, so the projection clearance keeps the witness feasible
+    in its regions; the largest where none is."""
+    for n in FACET_LADDER:
+        if length_error_bound(n) <= ROOM_SHARE * room:
+            return n
+    return FACET_LADDER[-1]

@@ -190,18 +190,49 @@ def add_length(
 
 
 # -- spatial styles --------------------------------------------------------------------------
+#
+# What the verifier (`verify.uav`) calls doing a style: `pass SIDE of O` (2D) is crossing the ray
+# from O's centre out through its SIDE face at least `times` times, either way; `circle O` is
+# sweeping at least 2 pi times - pi / 2 around O's centre; and `a then b` is that a is first
+# complete before b is. The regions are cut so that every such crossing is a region transition
+# (`geometry.regions.split_at_ray`, `split_quadrants`), which the rows below count.
+
+
+@dataclass(frozen=True)
+class Progress:
+    """A count over the transitions between segments: +1 for each column of `up` that is 1 at a
+    transition, -1 for each of `down`. Both are shaped (segments - 1, k); at most one column of
+    the two is 1 at any transition."""
+
+    up: np.ndarray
+    down: np.ndarray
+
+    @property
+    def transitions(self) -> int:
+        return self.up.shape[0]
+
+
+def _progress(up: np.ndarray, down: np.ndarray | None = None) -> Progress:
+    up = np.asarray(up).reshape(up.shape[0], -1)
+    down = np.zeros((up.shape[0], 0), np.int64) if down is None else np.asarray(down)
+    return Progress(up, down.reshape(up.shape[0], -1))
 
 
 @dataclass(frozen=True)
 class StyleEvents:
-    """Crossing indicator columns of one style: `starts` (entering) and `ends` (completing), each
-    shaped (segments - 1, k) so `order` can compare when they happen; `max_starts` bounds how
-    many start events there can be (None: as many as there are columns)."""
+    """What `add_order` needs of one style. It is surely complete once one of the `done`
+    counts reaches `need` (each under its guard: a binary column and the value it must take, or
+    None); the verifier may already call it complete once any `start` count exceeds `cap`."""
 
-    starts: np.ndarray
-    ends: np.ndarray
+    done: tuple[tuple[Progress, tuple[int, int] | None], ...]
+    need: int
+    start: tuple[Progress, ...]
+    cap: int
     times: int
-    max_starts: int | None = None
+
+    @property
+    def transitions(self) -> int:
+        return self.done[0][0].transitions
 
 
 def add_pass(
@@ -212,8 +243,11 @@ def add_pass(
     ends: tuple[Sequence[int], Sequence[int]],
     times: int,
 ) -> StyleEvents:
-    """Pass through the side box `main` between its end boxes, `times` times (either way). Each
-    box is given as the set of region indices it became (a cut may split a box into pieces)."""
+    """Pass through the side box `main` between its end boxes, `times` times (either way): the
+    paper's side-box rows, which `lower` keeps for 3D (the verifier's gate there is the slab the
+    side box lies in). Each box is given as the set of region indices it became (a cut may split
+    a box into pieces). Entries and exits alternate and each exit leaves through the other end
+    from the entry before it, so `times 2` is two runs through, not two dips in and out."""
     e0, e1 = ends
     pairs = [(e0, main), (e1, main), (main, e0), (main, e1)]
     X = add_crossings(model, f"{name}.X", traj.H, pairs)
@@ -230,29 +264,97 @@ def add_pass(
         add_triplets(
             model, f"{name}.count{k}", np.zeros(cols.size, np.int64), cols, vals, 1, sense, rhs
         )
+    if n > 1:
+        # over every prefix: no more exits to end 1 than entries from end 0 (nor to end 0 than
+        # from end 1), and between no exit more than entries and one entry more than exits
+        r, c = np.nonzero(np.tril(np.ones((n, n), bool)))  # row a sums transitions b <= a
+        ones = np.ones(r.size)
+        for k, (out, into) in enumerate(((out1, into0), (out0, into1))):
+            add_triplets(
+                model,
+                f"{name}.pair{k}",
+                np.r_[r, r],
+                np.r_[out[c], into[c]],
+                np.r_[ones, -ones],
+                n,
+                "<=",
+                0.0,
+            )
+        rr = np.r_[r, r, r, r]
+        cc = np.r_[into0[c], into1[c], out0[c], out1[c]]
+        vv = np.r_[ones, ones, -ones, -ones]
+        add_triplets(model, f"{name}.alternate_hi", rr, cc, vv, n, "<=", 1.0)
+        add_triplets(model, f"{name}.alternate_lo", rr, cc, vv, n, ">=", 0.0)
     model.log_call("add_spatial_relation_constraints")
-    return StyleEvents(X.index[:, [0, 1]], X.index[:, [2, 3]], times, times)
+    entries = _progress(X.index[:, [0, 1]])
+    exits = _progress(X.index[:, [2, 3]])
+    return StyleEvents(((exits, None),), times, (entries,), times - 1, times)
 
 
-def add_circle(
+def add_ray_crossings(
     model: FlatModel,
     name: str,
     traj: Trajectory,
-    quadrant: np.ndarray,
-    times: int,
-    direction: str | None,
-) -> StyleEvents:
-    """Wind `times` times around a centre, given the quadrant (0..3, counter-clockwise) of every
-    region after `geometry.regions.split_quadrants` cut them at the centre's axes.
+    below: Sequence[int],
+    above: Sequence[int],
+    across: int,
+    margin: float,
+    span: float,
+) -> VarBlock:
+    """Crossings of a 2D ray whose line is `x[across] = const`, given the regions that touch the
+    ray from either side of its line (`geometry.regions.ray_sides`): X[a, 0] when the curve goes
+    from `below` to `above` between segments a and a+1, X[a, 1] the other way. Each crossing
+    leaves the line at least `margin` fast (in control-point steps), so a curve that only
+    touches the line and turns back is no crossing, for the MIP as for the verifier; `span`
+    bounds any control-point step across the line (the workspace's width)."""
+    X = add_crossings(model, f"{name}.X", traj.H, [(below, above), (above, below)])
+    n = X.shape[0]
+    if n:
+        C = traj.C.index
+        a = np.arange(n)
+        step = (C[a + 1, 1, across], C[a + 1, 0, across])
+        for k, sign in ((0, 1.0), (1, -1.0)):
+            # sign * (C[a+1, 1] - C[a+1, 0]) >= margin when X[a, k] is 1
+            add_triplets(
+                model,
+                f"{name}.leave{k}",
+                np.r_[a, a, a],
+                np.r_[step[0], step[1], X.index[:, k]],
+                np.r_[np.full(n, sign), np.full(n, -sign), np.full(n, -(margin + span))],
+                n,
+                ">=",
+                -span,
+            )
+    return X
 
-    The four rays from the centre (along +x, +y, -x, -y) separate neighbouring quadrants, so a
-    crossing of ray j is a transition between quadrant j-1 and quadrant j. The net number of
-    counter-clockwise crossings of every ray must be at least `times` (or at most -`times` for
-    `cw`; with no direction a binary picks one). Four rays a quarter turn apart, each crossed
-    net `times` times, force the swept angle above 2 pi times - pi / 2, which is what the
-    verifier asks. A jump to the opposite quadrant (only possible over or under the obstacle in
-    3D) is forbidden, as its turning direction is undefined.
-    """
+
+def add_ray_pass(model: FlatModel, name: str, crossings: VarBlock, times: int) -> StyleEvents:
+    """`pass SIDE of O` in 2D: the ray (`add_ray_crossings`) is crossed at least `times` times,
+    either way; it is complete at the `times`-th crossing."""
+    cols = crossings.index.reshape(-1)
+    add_triplets(
+        model,
+        f"{name}.count",
+        np.zeros(cols.size, np.int64),
+        cols,
+        np.ones(cols.size),
+        1,
+        ">=",
+        times,
+    )
+    model.log_call("add_spatial_relation_constraints")
+    p = _progress(crossings.index)
+    return StyleEvents(((p, None),), times, (p,), times - 1, times)
+
+
+def add_circle_crossings(
+    model: FlatModel, name: str, traj: Trajectory, quadrant: np.ndarray
+) -> VarBlock:
+    """Quarter turns around a centre, given the quadrant (0..3, counter-clockwise) of every
+    region after `geometry.regions.split_quadrants` cut them at the centre's axes: X[a, j] when
+    the curve crosses ray j (along +x, +y, -x, -y) counter-clockwise between segments a and
+    a+1, X[a, 4 + j] clockwise. A jump to the opposite quadrant (only possible over or under the
+    obstacle in 3D) is forbidden, as its turning direction is undefined."""
     quadrant = np.asarray(quadrant)
     Q = [np.flatnonzero(quadrant == q) for q in range(4)]
     ccw = [(Q[(j - 1) % 4], Q[j]) for j in range(4)]
@@ -283,6 +385,30 @@ def add_circle(
             "<=",
             1,
         )
+    return X
+
+
+def add_circle(
+    model: FlatModel,
+    name: str,
+    traj: Trajectory,
+    quadrant: np.ndarray,
+    times: int,
+    direction: str | None,
+    crossings: VarBlock | None = None,
+) -> StyleEvents:
+    """Wind `times` times around a centre (`add_circle_crossings`, made here unless given).
+
+    The net number of counter-clockwise crossings of every ray must be at least `times` (or at
+    most -`times` for `cw`; with no direction a binary picks one). Four rays a quarter turn
+    apart, each crossed net `times` times, are 4 `times` net quarter turns, which force the swept
+    angle above 2 pi times - pi / 2, what the verifier asks (at the end of the path, and first
+    at the transition where they are reached); below 4 `times` - 1 quarter turns the angle is
+    still short of it.
+    """
+    X = add_circle_crossings(model, name, traj, quadrant) if crossings is None else crossings
+    n = X.shape[0]
+    delta = None
     if direction is None:
         delta = model.add_vars(f"{name}.ccw", (), kind="binary").index.reshape(-1)
     for j in range(4):
@@ -318,23 +444,162 @@ def add_circle(
                 -times,
             )
     model.log_call("add_spatial_relation_constraints")
-    return StyleEvents(X.index, X.index, times, None)
+    ccw = _progress(X.index[:, :4], X.index[:, 4:])
+    cw = _progress(X.index[:, 4:], X.index[:, :4])
+    need, cap = 4 * times, 4 * times - 2
+    if direction == "ccw":
+        return StyleEvents(((ccw, None),), need, (ccw,), cap, times)
+    if direction == "cw":
+        return StyleEvents(((cw, None),), need, (cw,), cap, times)
+    d = int(delta[0])
+    return StyleEvents(((ccw, (d, 1)), (cw, (d, 0))), need, (ccw, cw), cap, times)
 
 
-def add_order(model: FlatModel, name: str, first: StyleEvents, then: StyleEvents) -> None:
-    """Every completing event of `first` comes before every starting event of `then`:
-    ends_first[a] + (1/K) sum_{b <= a} starts_then[b] <= 1 for each a, K an upper bound on the
-    number of start events counted."""
-    n = first.ends.shape[0]
-    rows, cols, vals = [], [], []
-    for a in range(n):
-        e = first.ends[a]
-        s = then.starts[: a + 1].reshape(-1)  # transitions at or before a
-        K = s.size if then.max_starts is None else max(1, min(s.size, then.max_starts))
-        rows += [np.full(e.size + s.size, a)]
-        cols += [np.r_[e, s]]
-        vals += [np.r_[np.ones(e.size), np.full(s.size, 1.0 / K)]]
-    add_triplets(
-        model, name, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n, "<=", 1.0
-    )
+def _sum_rows(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(row, column) triplets of one row per transition summing the columns of `p` there."""
+    n, k = p.shape
+    return np.repeat(np.arange(n), k), p.reshape(-1)
+
+
+def add_order(
+    model: FlatModel,
+    name: str,
+    first: StyleEvents,
+    then: StyleEvents,
+    within: VarBlock | None = None,
+) -> VarBlock | None:
+    """`first then then`: a switch Z (binary, one per transition, Z[a] = 1 from the switch on)
+    such that `first` is complete by its transitions before the switch and `then` cannot yet be
+    complete by them. With `within` (the switch of the pair before in the same chain) this switch
+    comes no earlier than that one. Products with Z are linearised exactly: u' <= u, u' <= 1 - Z
+    counts an up-event before the switch, d' >= d - Z every down-event there."""
+    n = first.transitions
+    if n == 0:
+        return None
+    Z = model.add_vars(f"{name}.after", n, kind="binary")
+    z = Z.index.reshape(-1)
+    a = np.arange(n)
+    if n > 1:
+        add_triplets(
+            model,
+            f"{name}.monotone",
+            np.r_[a[:-1], a[:-1]],
+            np.r_[z[:-1], z[1:]],
+            np.r_[np.ones(n - 1), -np.ones(n - 1)],
+            n - 1,
+            "<=",
+            0.0,
+        )
+    if within is not None:
+        w = within.index.reshape(-1)
+        add_triplets(
+            model,
+            f"{name}.after_previous",
+            np.r_[a, a],
+            np.r_[z, w],
+            np.r_[np.ones(n), -np.ones(n)],
+            n,
+            "<=",
+            0.0,
+        )
+
+    def before(label: str, cols: np.ndarray, kind: str) -> np.ndarray:
+        """Per transition, a column equal to (the sum of) `cols` there while Z = 0: bounded above
+        by it (`kind` "up", so it can only undercount) or below (`kind` "down")."""
+        v = model.add_vars(f"{name}.{label}", n, lb=0.0, ub=1.0).index.reshape(-1)
+        r, c = _sum_rows(cols)
+        if kind == "up":
+            add_triplets(
+                model,
+                f"{name}.{label}.le",
+                np.r_[a, r],
+                np.r_[v, c],
+                np.r_[np.ones(n), -np.ones(c.size)],
+                n,
+                "<=",
+                0.0,
+            )
+            add_triplets(
+                model,
+                f"{name}.{label}.open",
+                np.r_[a, a],
+                np.r_[v, z],
+                np.r_[np.ones(n), np.ones(n)],
+                n,
+                "<=",
+                1.0,
+            )
+        else:
+            add_triplets(
+                model,
+                f"{name}.{label}.ge",
+                np.r_[a, r, a],
+                np.r_[v, c, z],
+                np.r_[np.ones(n), -np.ones(c.size), np.ones(n)],
+                n,
+                ">=",
+                0.0,
+            )
+        return v
+
+    for k, (p, guard) in enumerate(first.done):
+        up = before(f"done{k}.up", p.up, "up")
+        cols, vals = [up], [np.ones(n)]
+        if p.down.shape[1]:
+            cols.append(before(f"done{k}.down", p.down, "down"))
+            vals.append(-np.ones(n))
+        rhs = float(first.need)
+        if guard is not None:
+            big = first.need + n
+            col, value = guard
+            cols.append(np.array([col]))
+            vals.append(np.array([-big if value == 1 else big], float))
+            rhs -= big if value == 1 else 0
+        cols, vals = np.concatenate(cols), np.concatenate(vals)
+        add_triplets(
+            model, f"{name}.done{k}", np.zeros(cols.size, np.int64), cols, vals, 1, ">=", rhs
+        )
+    for k, p in enumerate(then.start):
+        # the up-events before the switch may not be dropped (v >= u - Z), the down-events
+        # after it count still, which only loosens rows already met at the switch
+        v = model.add_vars(f"{name}.wait{k}.up", n, lb=0.0, ub=1.0).index.reshape(-1)
+        r, c = _sum_rows(p.up)
+        add_triplets(
+            model,
+            f"{name}.wait{k}.ge",
+            np.r_[a, r, a],
+            np.r_[v, c, z],
+            np.r_[np.ones(n), -np.ones(c.size), np.ones(n)],
+            n,
+            ">=",
+            0.0,
+        )
+        if not p.down.shape[1]:
+            add_triplets(
+                model,
+                f"{name}.wait{k}",
+                np.zeros(n, np.int64),
+                v,
+                np.ones(n),
+                1,
+                "<=",
+                float(then.cap),
+            )
+            continue
+        rr, cc = np.nonzero(np.tril(np.ones((n, n), bool)))  # row a sums transitions b <= a
+        dr, dc = _sum_rows(p.down)
+        # down-events at transition b enter every row a >= b
+        rows_d = np.concatenate([np.arange(b, n) for b in dr])
+        cols_d = np.concatenate([np.full(n - b, col) for b, col in zip(dr, dc, strict=True)])
+        add_triplets(
+            model,
+            f"{name}.wait{k}",
+            np.r_[rr, rows_d],
+            np.r_[v[cc], cols_d],
+            np.r_[np.ones(rr.size), -np.ones(rows_d.size)],
+            n,
+            "<=",
+            float(then.cap),
+        )
     model.log_call("add_spatial_relation_constraints")
+    return Z

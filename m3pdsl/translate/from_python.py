@@ -448,7 +448,7 @@ class _Interpreter:
         styles = _StyleList([_Style(table, k) for k in range(len(words))])
         return regions, _OPAQUE, styles, _OPAQUE
 
-    def api_augment_iris_regions(self, regions, obstacle_map, styles, side_width):
+    def api_augment_iris_regions(self, regions, obstacle_map, styles, side_width, rays=None):
         if isinstance(side_width, int | float):
             self.discretization["side_width"] = float(side_width)
         return regions, styles

@@ -693,7 +693,7 @@ class _Translator:
             out += _call_lines(
                 "iris_regions, styles = ",
                 "augment_iris_regions",
-                ["iris_regions", "obstacle_map", "styles", "side_width"],
+                ["iris_regions", "obstacle_map", "styles", "side_width", *self.main_rays()],
             )
             out += self.style_times("styles", self.main_obstacles(), self.main_styles())
         if self.chain_needed():
@@ -720,7 +720,13 @@ class _Translator:
                 out += _call_lines(
                     "chain_regions, chain_styles = ",
                     "augment_iris_regions",
-                    ["chain_regions", "chain_obstacle_map", "chain_styles", "side_width"],
+                    [
+                        "chain_regions",
+                        "chain_obstacle_map",
+                        "chain_styles",
+                        "side_width",
+                        *(["rays=[]"] if self.dim == 2 else []),
+                    ],
                 )
                 out += self.style_times("chain_styles", list(self.m.obstacles), self.chain_styles())
         order = [
@@ -736,6 +742,22 @@ class _Translator:
             )
         out.append("")
         return out
+
+    def main_rays(self) -> list[str]:
+        """The `rays=` argument of the main regions' `augment_iris_regions` (none: every pass
+        style's ray). The lowering cuts its regions at the ray of every 2D pass style a UAV
+        flies, not at an arm's (which needs only the strip beyond that side)."""
+        if self.dim != 2:
+            return []
+        uavs = {a.name for a in self.agents if isinstance(a, ir.UavAgent)}
+        flown = {(o, w) for o, w, _, (name, _, _) in self._styles_of(self.agents) if name in uavs}
+        index = self.style_indices(self.main_obstacles(), self.main_styles())
+        passes = [
+            (k, (o, w) in flown) for (o, w, _), k in index.items() if not w.startswith("circle")
+        ]
+        if all(cut for _, cut in passes):
+            return []
+        return ["rays=[" + ", ".join(str(k) for k, cut in passes if cut) + "]"]
 
     def style_times(self, var: str, obstacles, styles) -> list[str]:
         index = self.style_indices(obstacles, styles)
@@ -1020,10 +1042,12 @@ class _Translator:
                 "initialize_finger_selection_problem",
                 [n["n_fingers"], f"len({n['sampled_points']})"],
             )
+            out.append("")
+            # merged after the chain's rows: add_collision_free_constraints puts `H` into the
+            # chain's own dict, which add_spatial_relation_constraints reads
+            out += self._chain_constraints(a, "chain_regions", tip)
             vd, vs = n["var_dict"], n["var_dict_selection"]
             out.append(f"{vd} = {{**{vd}, **{vs}}}")
-            out.append("")
-            out += self._chain_constraints(a, "chain_regions", tip)
             out += _call_lines(
                 "constraints += ", "add_contact_selection_constraints", [n["selection"]]
             )
@@ -1175,7 +1199,9 @@ class _Translator:
         args = ["constraints", "objective", var_dict]
         if self.settings.solver:
             args.append(f"solver={_str(self.settings.solver)}")
-        if self.settings.time_limit:
+        if self.settings.time_limit == "none":
+            args.append('time_limit="none"')
+        elif self.settings.time_limit:
             args.append(f"time_limit={_num(self.settings.time_limit)}")
         out += _call_lines("status, cost, solution = ", "solve_problem", args)
         return out

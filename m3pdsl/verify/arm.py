@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from m3pdsl.geometry.shapes import ConvexShape
+from m3pdsl.geometry.shapes import ConvexShape, side_strip
 from m3pdsl.primitives.ik import length_ratio_bounds
 from m3pdsl.verify.verdict import Check
 
@@ -67,20 +67,6 @@ def _clip_box(p0, p1, lo, hi) -> bool:
         if t0 > t1:
             return False
     return True
-
-
-def side_strip(shape: ConvexShape, side: str) -> tuple[np.ndarray, np.ndarray]:
-    """The half-strip beyond `side` of the shape's bounding box, as (lower, upper) corners."""
-    if side not in SIDES:
-        raise ValueError(f"unknown side {side!r}; use one of {', '.join(SIDES)}")
-    olo, ohi = shape.bounds()
-    lo, hi = olo.astype(float), ohi.astype(float)
-    axis = 0 if side in ("left", "right") else 1
-    if side in ("left", "below"):
-        lo[axis], hi[axis] = -np.inf, olo[axis]
-    else:
-        lo[axis], hi[axis] = ohi[axis], np.inf
-    return lo, hi
 
 
 def _named(obstacles) -> list[tuple[str, ConvexShape]]:

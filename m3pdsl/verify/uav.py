@@ -324,7 +324,8 @@ def _ray_crossings(pts, shape, side: ir.Side, ws: ir.Workspace, s: int, tol: flo
     """Curve parameters where the polyline crosses the ray from the centre out through `side`.
 
     The ray's part inside the obstacle is ignored; touching the ray's line without changing sides
-    is no crossing.
+    is no crossing, and so is an excursion within `tol` of it (a solver's feasibility tolerance
+    lets a curve that only touches the line stray over it by about 1e-7).
     """
     axis, sign = _AXIS[side]
     other = 1 - axis
@@ -337,7 +338,7 @@ def _ray_crossings(pts, shape, side: ir.Side, ws: ir.Workspace, s: int, tol: flo
     off = pts[:, other] - c[other]
     along = sign * (pts[:, axis] - c[axis])
     scale = max(1.0, float(np.abs(pts).max()))
-    sgn = np.where(np.abs(off) <= 1e-12 * scale, 0.0, np.sign(off))
+    sgn = np.where(np.abs(off) <= max(tol, 1e-12 * scale), 0.0, np.sign(off))
     nz = np.flatnonzero(sgn)
     found: list[float] = []
     if nz.size >= 2:
@@ -561,6 +562,8 @@ def verify_uav(
     s = int(samples_per_segment)
     ws = mission.workspace
     obstacles = {o.name: _shape(o) for o in mission.obstacles}
+    # objects are obstacles to a UAV and a free point as well (the lowering's regions avoid them)
+    blocking = {**obstacles, **{o.name: _shape(o) for o in mission.objects}}
     uavs = [a for a in mission.agents if isinstance(a, ir.UavAgent)]
     verdict = Verdict()
 
@@ -571,7 +574,7 @@ def verify_uav(
         if c is not None:
             curves[a.name] = c
     sol = _Solution(mission, curves, points, tol, quantities)
-    verdict.extend(_free_points(mission, points, obstacles, tol))
+    verdict.extend(_free_points(mission, points, blocking, tol))
 
     for a in uavs:
         c = curves.get(a.name)
@@ -587,7 +590,7 @@ def verify_uav(
         verdict.extend(_continuity(a.name, c, tol))
         pts = bezier_points(c, s)
         verdict.checks.append(_workspace(a.name, pts, ws, n, s, tol))
-        verdict.extend(_collisions(a.name, pts, obstacles, n, s, tol))
+        verdict.extend(_collisions(a.name, pts, blocking, n, s, tol))
         verdict.extend(_instructions(a.name, a, pts, obstacles, ws, n, s, tol))
 
     for cp in mission.couplings:

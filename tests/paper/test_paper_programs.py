@@ -240,7 +240,9 @@ def test_multi_uav():
 def test_uav_ik():
     r = run("uav_ik", FIXES["uav_ik"])
     ns = r.namespace
-    assert [s["status"] for s in r.session.solves] == ["feasible", "optimal"]
+    # the straight flight crosses obst1's right-side ray, which is what passing right is (the
+    # verifier's ray, and the formulation's since #25): its zero jerk is proved optimal
+    assert [s["status"] for s in r.session.solves] == ["optimal", "optimal"]
     _check_log("uav_ik", r.calls)
     mission = ir.Mission(
         workspace=workspace(ns),

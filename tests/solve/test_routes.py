@@ -17,9 +17,9 @@ from m3pdsl.geometry.regions import adjacency, regions_overlap
 from m3pdsl.pipeline import solve_mission
 from tests.solve.test_solve_uav import ROOT
 
-# Two circles in a row, around boxes 0.1 apart (benchmarks/uav.py, seed 0, m029): the compiler's
-# old count, 6 + 5 per circle = 16 segments, is proven infeasible (HiGHS, 211 s), and with more
-# segments HiGHS finds no assignment within a minute.
+# Two circles in a row, around boxes 0.1 apart (benchmarks/uav.py, seed 0, m029): HiGHS finds no
+# assignment of its own within a minute (the route's hint gives one). The `then` rows of before
+# issue 25 allowed no turn around box1 until box2 was circled, and proved 16 segments infeasible.
 TWO_CIRCLES = """
 workspace [-3, 3] x [-3, 3]
 obstacle box1 = box (0.32, 0.15) .. (1.03, 1.04)
@@ -31,6 +31,16 @@ agent uav1 : uav {
   circle box2 cw then circle box1
 }
 minimize smoothness(uav1)
+"""
+
+# A circle, then a circle around the next box: the route wraps both (the first at least 4
+# quarter turns before the second makes 3), more regions than the default count's 16 segments.
+LONG_ROUTE = """
+workspace [-5, 5] x [-4, 4]
+obstacle b = box (-0.5, -0.5) .. (0.5, 0.5)
+obstacle c = box (2.5, -1) .. (3.5, 1)
+agent drone : uav { start (-4.5, -3) goal (4.5, 3) circle b then circle c }
+minimize smoothness(drone)
 """
 
 STYLED = [
@@ -69,18 +79,18 @@ def test_a_route_meets_the_style_rows_of_the_mip(text):
 
 
 def test_the_segment_count_fits_the_route():
-    mission = compile_text(TWO_CIRCLES)
+    mission = compile_text(LONG_ROUTE)
     low = lower(mission)
-    path = low.routes["uav1"]
+    path = low.routes["drone"]
     assert len(path) > default_segments(mission.agents[0])
-    assert low.trajectories["uav1"].segments == len(path)
+    assert low.trajectories["drone"].segments == len(path)
     touch = adjacency(low.regions)
     assert all(touch[a, b] for a, b in itertools.pairwise(path))
-    assert low.regions[path[0]].contains([-1.8, -1.07])
-    assert low.regions[path[-1]].contains([2.06, 1.39])
+    assert low.regions[path[0]].contains([-4.5, -3])
+    assert low.regions[path[-1]].contains([4.5, 3])
     # a count the writer gives is kept
-    fixed = compile_text(TWO_CIRCLES.replace("goal (2.06, 1.39)", "goal (2.06, 1.39) segments 30"))
-    assert lower(fixed).trajectories["uav1"].segments == 30
+    fixed = compile_text(LONG_ROUTE.replace("goal (4.5, 3)", "goal (4.5, 3) segments 30"))
+    assert lower(fixed).trajectories["drone"].segments == 30
 
 
 @pytest.mark.parametrize(("backend", "solver"), [("cvxpy", "highs"), ("pyomo", "scip")])
@@ -125,7 +135,7 @@ def test_too_few_segments_for_the_route_are_named_in_the_message():
 def test_the_python_translation_gets_the_compilers_count():
     from m3pdsl.translate.to_python import mission_to_program
 
-    mission = compile_text(TWO_CIRCLES)
-    n = lower(mission).trajectories["uav1"].segments
+    mission = compile_text(LONG_ROUTE)
+    n = lower(mission).trajectories["drone"].segments
     assert n > default_segments(mission.agents[0])
     assert f"num_segments = {n}\n" in mission_to_program(mission)

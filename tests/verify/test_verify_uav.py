@@ -111,6 +111,20 @@ def test_straight_path_through_an_obstacle_fails_with_its_name():
     assert "collision [drone]" in v.summary() and "center" in v.summary()
 
 
+def test_a_path_through_a_grasp_object_fails_too():
+    """Objects are obstacles for a UAV (the lowering's regions avoid them): so for the verifier."""
+    m = mission([], [uav()]).model_copy(
+        update={
+            "objects": [
+                ir.GraspObject(name="cup", shape=ir.Box(lower=[-0.5, -0.5], upper=[0.5, 0.5]))
+            ]
+        }
+    )
+    v = verify_uav(m, {"drone": straight((-2, 0), (2, 0))})
+    col = one(v, "collision")
+    assert not col.ok and "`cup`" in col.detail
+
+
 def test_path_around_the_obstacle_passes():
     v = verify_uav(mission([CENTER], [uav()]), {"drone": AROUND})
     assert v.ok, v.summary()
