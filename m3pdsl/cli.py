@@ -2,8 +2,10 @@
 
 Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad usage or a file
 that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
-3 infeasible, 4 time limit without a solution, 5 a solution that fails verification, 6 solver
-error or a mission this build cannot lower; `run-python` uses the same codes for a program.
+3 infeasible (proved about the mission itself), 4 time limit without a solution, 5 a solution
+that fails verification, 6 solver error or a mission this build cannot lower, 7 no plan at the
+discretization used (the compiler refined what the mission left open; the mission may still have
+a plan); `run-python` uses the same codes for a program.
 `eval` exits 0 when its run completes, whatever the scores, and 2 on bad usage; so does
 `compare`, whatever the difference.
 """
@@ -28,6 +30,7 @@ EXIT_INFEASIBLE = 3
 EXIT_TIME_LIMIT = 4
 EXIT_VERIFY_FAILED = 5
 EXIT_SOLVER = 6
+EXIT_NO_PLAN = 7
 
 
 class _Usage(Exception):
@@ -190,6 +193,8 @@ def cmd_solve(args) -> int:
         print(f"  picture: {args.plot}")
     if sol.status is Status.INFEASIBLE:
         return EXIT_INFEASIBLE
+    if sol.status is Status.NO_PLAN:
+        return EXIT_NO_PLAN
     if sol.status is Status.TIME_LIMIT:
         return EXIT_TIME_LIMIT
     if not sol.status.has_solution:
@@ -303,6 +308,19 @@ def cmd_run_python(args) -> int:
     if ver is not None and not ver["ok"]:
         return EXIT_VERIFY_FAILED
     return EXIT_OK
+
+
+def _time_limit(text: str) -> float | str:
+    """`--time-limit`: positive seconds, or `none`."""
+    if text.strip().lower() == "none":
+        return "none"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not seconds: {text!r} (a number, or `none`)") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive seconds, got {text!r}")
+    return value
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -472,13 +490,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="solve a mission, verify the plan against its geometry",
         description="Compile a mission to one MIP, solve it, verify the solution.",
         epilog="exit status: 0 solved and verified, 1 the mission has errors, 2 bad usage, "
-        "3 infeasible, 4 time limit without a solution, 5 verification failed, "
-        "6 solver error or a mission this build cannot lower",
+        "3 infeasible (proved about the mission), 4 time limit without a solution, "
+        "5 verification failed, 6 solver error or a mission this build cannot lower, "
+        "7 no plan at the discretization used (after refining what the mission left open)",
     )
     p.add_argument("file", metavar="FILE", help="mission file (.m3p), or - for stdin")
     p.add_argument("--backend", choices=("cvxpy", "pyomo"), help="modelling layer (default cvxpy)")
     p.add_argument("--solver", help="MIP solver (default highs); see `m3p solvers`")
-    p.add_argument("--time-limit", type=float, metavar="S", help="seconds")
+    p.add_argument(
+        "--time-limit",
+        type=_time_limit,
+        metavar="S",
+        help="seconds for the whole solve, refinement included (default: the mission's, else "
+        "60); `none` for no limit",
+    )
     p.add_argument("--gap", type=float, help="relative MIP gap")
     p.add_argument(
         "--strategy",

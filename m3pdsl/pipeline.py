@@ -5,15 +5,32 @@ The one place that runs the stages after the front end in order; the CLI and ben
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from m3pdsl.backends import SolveResult, Status, solve
-from m3pdsl.backends.solve import PROBE_TIME_S, first_hand_infeasible, time_left
-from m3pdsl.compiler.lower import Lowered, LoweringError, lower
+from m3pdsl.backends.solve import (
+    PROBE_TIME_S,
+    first_hand_infeasible,
+    resolve_time_limit,
+    time_left,
+)
+from m3pdsl.compiler.lower import (
+    DEFAULT_SIDE_WIDTH,
+    Lowered,
+    LoweringError,
+    default_resolution,
+    default_segments,
+    lower,
+    obstacle_shape,
+    region_count,
+)
+from m3pdsl.compiler.proofs import prove_infeasible
 from m3pdsl.ir import models as ir
+from m3pdsl.primitives import ik
 from m3pdsl.verify import Verdict
 from m3pdsl.verify.biped import active_steps
 from m3pdsl.verify.mission import ArmPlan, GraspPlan, Plan, WalkPlan, verify_mission
@@ -33,6 +50,10 @@ class MissionSolution:
     verdict: Verdict | None = None
     times: dict[str, float] = field(default_factory=dict)
     plan: Plan | None = None
+    # why this discretization found no plan, in the mission's terms, where a stage knows it
+    explanation: str | None = None
+    # the discretization of each round, {(owner, knob): value}, where the compiler refined it
+    refinement: list[dict[tuple[str, str], float]] = field(default_factory=list)
 
     @property
     def verified(self) -> bool:
@@ -62,24 +83,46 @@ class MissionSolution:
             "contacts": {}
             if self.plan is None
             else {k: g.contacts.tolist() for k, g in self.plan.grasps.items()},
+            "refinement": [
+                {f"{owner}.{knob}": v for (owner, knob), v in r.items()} for r in self.refinement
+            ],
             "call_log": [] if self.lowered is None else list(self.lowered.model.call_log),
             "model": None if self.lowered is None else self.lowered.model.stats().as_dict(),
         }
 
 
 STRATEGIES = ("joint", "sequential")
+REFINE_ROUNDS = 3  # the discretization as lowered, then twice refined
+ROUND_SHARE = 0.75  # of the time left, what a round may take when another may follow
+SEGMENT_GROWTH = 1.5  # each refinement: segments, regions and steps times this
+# statuses after which a finer discretization may still find a plan
+_NO_PLAN_YET = (Status.INFEASIBLE, Status.TIME_LIMIT, Status.NO_PLAN)
+
+
+def mission_time_limit(time_limit, settings: ir.SolveSettings | None = None) -> float | None:
+    """The seconds a mission's solve runs under: `time_limit` if given, else the mission's
+    `solve { time_limit }`, else `DEFAULT_TIME_LIMIT`; None (no limit) for `"none"`."""
+    value = time_limit if time_limit is not None else (settings or ir.SolveSettings()).time_limit
+    return resolve_time_limit(value)
 
 
 def solve_mission(
     mission: ir.Mission,
     backend: str | None = None,
     solver: str | None = None,
-    time_limit: float | None = None,
+    time_limit: float | str | None = None,
     gap: float | None = None,
     threads: int | None = None,
     strategy: str | None = None,
 ) -> MissionSolution:
     """Solve a checked mission. Arguments override the mission's `solve { ... }` settings.
+
+    Every solve is bounded: `time_limit` (else the mission's, else `DEFAULT_TIME_LIMIT`; `"none"`
+    lifts it) covers the proofs, every refinement round and the explanation. A status never
+    overclaims: INFEASIBLE only with a proof about the mission itself
+    (`compiler.proofs.prove_infeasible`); a MIP without a solution at the discretization used is
+    NO_PLAN, after the compiler has refined what the mission left open
+    (`discretize { refine auto }`, the default), and its message lists what was tried.
 
     `strategy` "joint" (the default) solves every agent and coupling in one MIP; "sequential"
     solves the agents one at a time in the mission's order, each taking the interfaces the
@@ -87,34 +130,223 @@ def solve_mission(
     settings = mission.solve or ir.SolveSettings()
     backend = backend or settings.backend or DEFAULT_BACKEND
     solver = solver or settings.solver or DEFAULT_SOLVER
-    time_limit = time_limit if time_limit is not None else settings.time_limit
+    limit = mission_time_limit(time_limit, settings)
     gap = gap if gap is not None else settings.gap
     threads = threads if threads is not None else settings.threads
     strategy = strategy or settings.strategy or "joint"
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r}: use {' or '.join(STRATEGIES)}")
-    if strategy == "sequential" and len(mission.agents) > 1:
-        return _solve_sequential(mission, backend, solver, time_limit, gap, threads)
-
     t0 = time.perf_counter()
-    lowered = lower(mission)
+    proof = prove_infeasible(mission)
+    proof_time = time.perf_counter() - t0
+    if proof is not None:
+        # lowered all the same, unsolved: its call log and model say what the mission uses
+        try:
+            lowered = lower(mission)
+        except (LoweringError, ValueError):
+            lowered = None
+        times = {"proofs": proof_time, "compile": time.perf_counter() - t0 - proof_time}
+        return MissionSolution(Status.INFEASIBLE, proof, lowered, times=times)
+    if strategy == "sequential" and len(mission.agents) > 1:
+        out = _solve_sequential(mission, backend, solver, limit, gap, threads)
+    else:
+        out = _solve_refined(mission, backend, solver, limit, gap, threads, t0)
+    out.times = {"proofs": proof_time, **out.times}
+    return out
+
+
+def _knobs(mission: ir.Mission, lowered: Lowered | None) -> dict[tuple[str, str], float]:
+    """The discretization a lowering used, as {(owner, knob): value}: owner an agent's name or
+    "discretize" for the mission's own settings."""
+    disc = mission.discretization or ir.Discretization()
+    out: dict[tuple[str, str], float] = {}
+    if lowered is not None:
+        if lowered.regions:
+            out[("discretize", "regions")] = disc.regions or region_count(mission)
+        for n, tr in lowered.trajectories.items():
+            out[(n, "segments")] = tr.segments
+        for n, chain in lowered.chains.items():
+            out[(n, "facets")] = chain.facets
+        for n, walk in lowered.walks.items():
+            out[(n, "steps")] = walk.steps.steps
+    shapes_of = {o.name: obstacle_shape(o) for o in mission.objects}
+    for a in mission.agents:
+        if isinstance(a, ir.FingersAgent | ir.GripperAgent):
+            out[(a.name, "resolution")] = a.resolution or default_resolution(shapes_of[a.object])
+        if isinstance(a, ir.UavAgent) and (a.name, "segments") not in out:
+            out[(a.name, "segments")] = a.segments or default_segments(a)
+        if isinstance(a, ir.ArmAgent | ir.GripperAgent) and (a.name, "facets") not in out:
+            out[(a.name, "facets")] = a.facets or ik.DEFAULT_FACETS
+    if any(getattr(a, "instructions", None) for a in mission.agents):
+        out[("discretize", "side_width")] = disc.side_width or DEFAULT_SIDE_WIDTH
+    return out
+
+
+_KNOB_FIELDS = {"segments", "facets", "steps", "resolution"}
+
+
+def _fixed_by_hand(mission: ir.Mission) -> set[tuple[str, str]]:
+    disc = mission.discretization or ir.Discretization()
+    out = {("discretize", k) for k in ("regions", "side_width") if getattr(disc, k) is not None}
+    for a in mission.agents:
+        out |= {(a.name, k) for k in _KNOB_FIELDS if getattr(a, k, None) is not None}
+    return out
+
+
+def _refined(
+    mission: ir.Mission, base: dict[tuple[str, str], float], level: int
+) -> tuple[ir.Mission, dict[tuple[str, str], float]] | None:
+    """`mission` with every knob it left open raised `level` times from `base` (segments,
+    regions and steps by `SEGMENT_GROWTH`, facets doubled, resolution and side width halved);
+    None when the mission fixes them all."""
+    hand = _fixed_by_hand(mission)
+    free = {k: v for k, v in base.items() if k not in hand}
+    if not free:
+        return None
+    new: dict[tuple[str, str], float] = {}
+    for (owner, knob), v in free.items():
+        if knob in ("segments", "regions", "steps"):
+            new[(owner, knob)] = math.ceil(v * SEGMENT_GROWTH**level)
+        elif knob == "facets":
+            new[(owner, knob)] = min(int(v) * 2**level, 128)
+        else:
+            new[(owner, knob)] = v / 2**level
+    agents = []
+    for a in mission.agents:
+        upd = {k: new[(a.name, k)] for k in _KNOB_FIELDS if (a.name, k) in new}
+        agents.append(a.model_copy(update=upd) if upd else a)
+    disc = (mission.discretization or ir.Discretization()).model_copy(
+        update={
+            k: new[("discretize", k)] for k in ("regions", "side_width") if ("discretize", k) in new
+        }
+    )
+    return mission.model_copy(update={"agents": agents, "discretization": disc}), new
+
+
+def _knob_text(owner: str, knob: str) -> str:
+    return f"{knob}" if owner == "discretize" else f"{owner} {knob}"
+
+
+def _tried_text(rounds: list[dict[tuple[str, str], float]]) -> str:
+    keys = list(dict.fromkeys(k for r in rounds for k in r))
+    parts = []
+    for key in keys:
+        vals = list(dict.fromkeys(r[key] for r in rounds if key in r))
+        parts.append(f"{_knob_text(*key)} " + ", ".join(f"{v:.4g}" for v in vals))
+    return "; ".join(parts)
+
+
+def _solve_refined(mission, backend, solver, limit, gap, threads, t0) -> MissionSolution:
+    """Solve at the discretization as lowered; while no plan is found, refine what the mission
+    left open and solve again, every round within the one time limit."""
+    refine = (mission.discretization or ir.Discretization()).refine != "off"
+    rounds: list[dict[tuple[str, str], float]] = []
+    times: dict[str, float] = {}
+    current, base, sol, error, unverified = mission, None, None, None, None
+    for level in range(REFINE_ROUNDS if refine else 1):
+        if level > 0:
+            step = _refined(mission, base, level)
+            if step is None:
+                break
+            current = step[0]
+        left = time_left(limit, t0, 0.0)
+        if left is not None and left <= 0.05 * limit and level > 0:
+            break
+        last = level == (REFINE_ROUNDS if refine else 1) - 1
+        share = left if last or left is None else ROUND_SHARE * left
+        try:
+            sol = _solve_once(current, backend, solver, share, gap, threads, level)
+        except LoweringError as e:  # e.g. fewer candidate contacts than fingers at a resolution
+            if not refine or last:
+                raise
+            error, sol = e, None
+        for k, v in ({} if sol is None else sol.times).items():
+            times[k] = times.get(k, 0.0) + v
+        knobs = _knobs(current, None if sol is None else sol.lowered)
+        rounds.append(knobs)
+        if base is None:
+            base = knobs
+        if sol is not None and sol.plan is not None and not sol.verified:
+            # the formulation's plan fails the mission's own checks: a finer discretization
+            # (more facets, segments, regions) may give one that passes; this one is kept
+            unverified = unverified or sol
+            continue
+        if sol is not None and (sol.plan is not None or sol.status not in _NO_PLAN_YET):
+            break
+    if unverified is not None and (sol is None or not sol.verified):
+        sol = unverified
+    if sol is None:
+        raise error
+    sol.times = times
+    if len(rounds) > 1:
+        times_text = {2: "once", 3: "twice"}.get(len(rounds), f"{len(rounds) - 1} times")
+        note = f"refined {times_text}: {_tried_text(rounds)}"
+        sol.message = f"{sol.message}; {note}" if sol.plan is not None else sol.message
+        sol.refinement = rounds
+    if sol.plan is not None or sol.status not in _NO_PLAN_YET:
+        return sol
+    return _no_plan(mission, current, sol, rounds, limit, t0)
+
+
+def _no_plan(mission, current, sol, rounds, limit, t0) -> MissionSolution:
+    """The answer when every round ended without a plan: TIME_LIMIT where the last round ran out
+    of time, else NO_PLAN, with the reason in the mission's terms, what was tried and what a
+    mission that fixes the discretization by hand should raise."""
+    hand = _fixed_by_hand(mission)
+    left = time_left(limit, t0, 0.0)
+    reason = None
+    if sol.lowered is not None and (left is None or left > 0.5):
+        probe = PROBE_TIME_S if left is None else min(PROBE_TIME_S, 0.5 * left)
+        reason = sol.explanation or explain_no_plan(current, sol.lowered, probe)
+    reason = reason or sol.explanation or sol.message
+    tried = _tried_text(rounds)
+    fixed = sorted({_knob_text(*k) for r in rounds for k in r if k in hand})
+    advice = ""
+    if fixed:
+        advice = "; the mission fixes " + ", ".join(f"`{f}`" for f in fixed) + ": raise it"
+        if len(fixed) == 1:
+            advice = advice.replace("raise it", "raise it (finer for resolution, side_width)")
+    if (mission.discretization or ir.Discretization()).refine == "off":
+        advice += "; the compiler did not refine (`discretize { refine off }`): drop it"
+    status = Status.TIME_LIMIT if sol.status is Status.TIME_LIMIT else Status.NO_PLAN
+    head = (
+        "no plan within the time limit"
+        if status is Status.TIME_LIMIT
+        else ("no plan at this discretization")
+    )
+    sol.status = status
+    sol.message = f"{head}: {reason} (tried {tried}){advice}"
+    sol.refinement = rounds
+    return sol
+
+
+def _solve_once(mission, backend, solver, time_limit, gap, threads, level=0) -> MissionSolution:
+    """One lowering and one solve at the mission's discretization; from refinement `level` 1 on
+    the lowering adds arms' witness regions (`lower(witnesses=True)`). A MIP without a solution
+    comes back INFEASIBLE or TIME_LIMIT about the MIP, not the mission."""
+    t0 = time.perf_counter()
+    lowered = lower(mission, witnesses=level > 0)
     t1 = time.perf_counter()
     times = {"regions": lowered.region_time_s, "compile": t1 - t0 - lowered.region_time_s}
     if lowered.infeasible is not None:
-        return MissionSolution(Status.INFEASIBLE, lowered.infeasible, lowered, times=times)
+        out = MissionSolution(Status.INFEASIBLE, lowered.infeasible, lowered, times=times)
+        out.explanation = lowered.infeasible
+        return out
     reason = hands_alone(mission, lowered, time_limit, backend, solver)
     t1b = time.perf_counter()
     if _hand_shares_model(mission, lowered):
         times["grasp check"] = t1b - t1
     if reason is not None:
-        return MissionSolution(
-            Status.INFEASIBLE, f"{reason} (proved by the hand's grasp alone)", lowered, times=times
+        out = MissionSolution(
+            Status.INFEASIBLE, f"{reason} (the hand's grasp alone)", lowered, times=times
         )
+        out.explanation = reason
+        return out
     result = solve(
         lowered.model,
         backend=backend,
         solver=solver,
-        time_limit=time_left(time_limit, t1, 0.1),
+        time_limit=time_left(time_limit, t0, 0.1),
         gap=gap,
         threads=threads,
         hints=lowered.hints(),
@@ -122,10 +354,9 @@ def solve_mission(
     t2 = time.perf_counter()
     times["solve"] = t2 - t1b
     out = MissionSolution(result.status, result.message, lowered, result, times=times)
-    if result.status is Status.INFEASIBLE:
-        out.message = f"{explain_infeasible(mission, lowered)} ({result.message})"
-    elif result.x is None and (advice := lowered.route_advice()) is not None:
+    if result.x is None and (advice := lowered.route_advice()) is not None:
         out.message = f"{result.message}; {advice}"
+        out.explanation = advice
     if result.x is None:
         return out
     out.paths = {n: result.value(tr.C) for n, tr in lowered.trajectories.items()}
@@ -243,7 +474,7 @@ def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> Mis
     t0 = time.perf_counter()
     last = None
     for k, agent in enumerate(mission.agents):
-        left = None if time_limit is None else max(1.0, time_limit - (time.perf_counter() - t0))
+        left = "none" if time_limit is None else max(1.0, time_limit - (time.perf_counter() - t0))
         sub = _stage(mission, agent, solved)
         part = solve_mission(sub, backend, solver, left, gap, threads, strategy="joint")
         last = part
@@ -259,9 +490,9 @@ def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> Mis
                 )
             else:
                 msg = f"stage {k + 1} of {len(mission.agents)} (`{agent.name}`): {part.message}"
-            status = part.status if k == 0 else Status.INFEASIBLE
-            if part.status is Status.TIME_LIMIT:
-                status = Status.TIME_LIMIT
+            # the first stage is the agent alone, a relaxation of the mission: its proof holds
+            # for the mission; a later stage's failure may be the earlier stages' choice
+            status = part.status if k == 0 or part.status is Status.TIME_LIMIT else Status.NO_PLAN
             return MissionSolution(status, msg, part.lowered, part.result, times=times)
         for attr in ("paths", "points", "arms", "walks", "grasps"):
             getattr(plan, attr).update(getattr(part.plan, attr))
@@ -285,9 +516,11 @@ def _solve_sequential(mission, backend, solver, time_limit, gap, threads) -> Mis
     return out
 
 
-def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
-    """A reason for an infeasible MIP in the mission's terms: a fixed point in no safe region,
-    start and goal in regions no chain of overlaps joins, or else the instructions and segments."""
+def explain_no_plan(mission: ir.Mission, lowered: Lowered, probe_time: float = PROBE_TIME_S) -> str:
+    """Why the MIP of this discretization has no solution, in the mission's terms: a fixed point
+    in no safe region, start and goal in regions no chain of overlaps joins, an agent without a
+    plan even alone (each probe at most `probe_time` s), couplings, or else the instructions and
+    segments. A hint of what to raise, never a proof about the mission (`compiler.proofs`)."""
     from m3pdsl.geometry.regions import components
 
     regions = lowered.regions
@@ -322,7 +555,7 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
                 "space between them is cut off, or more regions are needed (`discretize { regions N }`)"
             )
     if len(mission.agents) > 1 or any(a.modality != "uav" for a in mission.agents):
-        alone = _agent_alone(mission)
+        alone = _agent_alone(mission, probe_time)
         if alone is not None:
             return alone
     if len(mission.agents) > 1:
@@ -336,9 +569,10 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
         links += [f"`distance({d.a}, {d.b}) {d.sense} {d.bound:g}`" for d in mission.distances]
         if links:
             return (
-                "each agent can do its part alone, but not all together: the couplings "
+                "each agent can do its part alone, but no plan was found for all together: "
+                "the couplings "
                 + ", ".join(links)
-                + " cannot all hold; loosen one of them (free a shared point, move a fixed one)"
+                + " may not all hold; loosen one of them (free a shared point, move a fixed one)"
             )
     advice = lowered.route_advice()
     if advice is not None:
@@ -349,26 +583,26 @@ def explain_infeasible(mission: ir.Mission, lowered: Lowered) -> str:
     )
 
 
-def _agent_alone(mission: ir.Mission) -> str | None:
+def _agent_alone(mission: ir.Mission, probe_time: float = PROBE_TIME_S) -> str | None:
     """Solve each agent on its own (its fixed points kept, couplings to others dropped, no
     objective); the first one that is infeasible even alone is the reason, in its own terms."""
     for a in mission.agents:
         if isinstance(a, ir.GripperAgent | ir.FingersAgent):
             hand = _hand_of(a)
-            if _infeasible_alone(mission, hand):
+            if _infeasible_alone(mission, hand, probe_time):
                 return _no_closure(hand)
         if isinstance(a, ir.UavAgent) and len(mission.agents) == 1:
             continue
-        if _infeasible_alone(mission, a):
+        if _infeasible_alone(mission, a, probe_time):
             if isinstance(a, ir.BipedAgent):
                 return (
-                    f"the biped `{a.name}` cannot walk from its feet to its goal in its steps "
+                    f"the biped `{a.name}` found no walk from its feet to its goal in its steps "
                     "between the obstacles, even alone: give more `steps` or a longer "
                     "`step_length`"
                 )
             if isinstance(a, ir.ArmAgent | ir.GripperAgent):
                 plain = a.model_copy(update={"instructions": []})
-                if a.instructions and not _infeasible_alone(mission, plain):
+                if a.instructions and not _infeasible_alone(mission, plain, probe_time):
                     said = ", ".join(
                         f"`pass {s.side.value}{' of' if s.side.value in ('left', 'right') else ''}"
                         f" {s.obstacle}`"
@@ -382,14 +616,15 @@ def _agent_alone(mission: ir.Mission) -> str | None:
                     )
                 goal = "its target" if isinstance(a, ir.ArmAgent) else f"`{a.object}`"
                 return (
-                    f"the {a.modality} `{a.name}` cannot reach {goal} with its links clear of "
-                    "the obstacles (with the room its relaxed joint angles need), even alone: "
+                    f"the {a.modality} `{a.name}` found no way to reach {goal} with its links "
+                    "clear of the obstacles (with the room its relaxed joint angles need), even "
+                    "alone: "
                     "move the target or the base, change the links, or give more `facets` "
                     "(each link may then be off its length by less, so it needs less room)"
                 )
             return (
-                f"the uav `{a.name}` cannot meet its own start, goal and instructions, even "
-                "alone: give more `segments` or check its instructions"
+                f"the uav `{a.name}` found no path for its own start, goal and instructions, "
+                "even alone: give more `segments` or check its instructions"
             )
     return None
 
@@ -440,7 +675,7 @@ def _hand_shares_model(mission: ir.Mission, lowered: Lowered) -> bool:
     return len(mission.agents) > 1 and bool(lowered.grasps)
 
 
-def _infeasible_alone(mission: ir.Mission, agent) -> bool:
+def _infeasible_alone(mission: ir.Mission, agent, probe_time: float = PROBE_TIME_S) -> bool:
     fields = {}
     for q in ("start", "goal", "base", "target", "left", "right"):
         v = getattr(agent, q, None)
@@ -460,5 +695,5 @@ def _infeasible_alone(mission: ir.Mission, agent) -> bool:
         return False
     if low.infeasible is not None:
         return True
-    res = solve(low.model, time_limit=PROBE_TIME_S)
+    res = solve(low.model, time_limit=probe_time)
     return res.status is Status.INFEASIBLE

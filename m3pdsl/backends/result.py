@@ -33,6 +33,14 @@ class Status(enum.Enum):
     FEASIBLE = "feasible"
     """A solution, not proven optimal: a limit was hit with an incumbent, or a heuristic strategy."""
     INFEASIBLE = "infeasible"
+    """The mission itself has no plan: a proof in the mission's terms, independent of the
+    discretization (a point in no free space, a target out of reach, too few steps for the
+    distance, no force-closure grasp on the whole boundary, ...). A backend's solve says this
+    of its model; the pipeline says it of a mission only with such a proof."""
+    NO_PLAN = "no_plan"
+    """No plan at the discretization used (segments, regions, facets, resolution, side width):
+    the MIP is infeasible, or no solution was found within the time, after the compiler refined
+    what the mission left open. The mission itself may still have a plan."""
     UNBOUNDED = "unbounded"
     TIME_LIMIT = "time_limit"
     """The time limit was hit before any solution was found."""

@@ -31,6 +31,7 @@ the model itself; a solution found so is reported FEASIBLE without a bound.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Collection, Sequence
 
@@ -436,6 +437,25 @@ def first_hand_infeasible(
         if names and rows_infeasible(model, set(names).__contains__, backend, solver, limit):
             return i
     return None
+
+
+DEFAULT_TIME_LIMIT = 60.0
+"""Seconds a mission's solve (`pipeline.solve_mission`, `m3p solve`) or a program's
+`solve_problem` may take when nobody says; `"none"` (or infinity) lifts it."""
+
+
+def resolve_time_limit(value: float | str | None) -> float | None:
+    """Seconds to run under: `value`, or `DEFAULT_TIME_LIMIT` for None; None (no limit) for
+    `"none"` or infinity."""
+    if value is None:
+        return DEFAULT_TIME_LIMIT
+    if isinstance(value, str):
+        if value.strip().lower() == "none":
+            return None
+        raise ValueError(f"time_limit must be seconds or 'none', got {value!r}")
+    if math.isinf(value):
+        return None
+    return float(value)
 
 
 def time_left(time_limit: float | None, started: float, floor: float) -> float | None:

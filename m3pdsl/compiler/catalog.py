@@ -167,6 +167,12 @@ SETTINGS_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ),
         _p("membership", Kind.WORD, "region membership formulation", words=("bigm", "hull")),
         _p("seed", Kind.INT, "seed of region sampling", minimum=0),
+        _p(
+            "refine",
+            Kind.WORD,
+            "raise what the mission leaves open when no plan is found at first",
+            words=("auto", "off"),
+        ),
     ),
     "solve": (
         _p("backend", Kind.WORD, "modelling layer", words=("cvxpy", "pyomo")),
@@ -176,7 +182,14 @@ SETTINGS_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
             "MIP solver",
             words=("highs", "scip", "gurobi", "cbc", "glpk", "cplex", "mosek", "xpress", "copt"),
         ),
-        _p("time_limit", Kind.FLOAT, "seconds", minimum=0, strict=True),
+        _p(
+            "time_limit",
+            Kind.FLOAT,
+            "seconds (default 60), or `none` for no limit",
+            minimum=0,
+            strict=True,
+            words=("none",),
+        ),
         _p("gap", Kind.FLOAT, "relative MIP gap", minimum=0),
         _p("threads", Kind.INT, "solver threads", minimum=1),
         _p("strategy", Kind.WORD, "joint or sequential solve", words=("joint", "sequential")),

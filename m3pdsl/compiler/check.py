@@ -577,8 +577,16 @@ class Checker:
             wrong(catalog.KIND_TEXT[Kind.POINT])
             return None
         if spec.kind in (Kind.INT, Kind.FLOAT):
+            if (
+                spec.words
+                and isinstance(v, ast.Ref)
+                and v.attr is None
+                and v.name.text in spec.words
+            ):
+                return v.name.text
             if not isinstance(v, ast.Num):
-                wrong(catalog.KIND_TEXT[spec.kind])
+                words = " or ".join(f"`{w}`" for w in spec.words)
+                wrong(catalog.KIND_TEXT[spec.kind] + (f" or {words}" if words else ""))
                 return None
             x = self.number(v, what)
             if x is None:

@@ -37,8 +37,8 @@ def _shape(s) -> ast.Shape:
 def _value(kind: catalog.Kind, v) -> ast.Value:
     if kind is catalog.Kind.POINT:
         return _operand(v)
-    if kind in (catalog.Kind.INT, catalog.Kind.FLOAT):
-        return _num(v)
+    if kind in (catalog.Kind.INT, catalog.Kind.FLOAT) and not isinstance(v, str):
+        return _num(v)  # a string is a number setting's word (`time_limit none`)
     if kind is catalog.Kind.FLOATS:
         return ast.ListVal(tuple(_num(x) for x in v))
     return ast.Ref(_id(str(v)))

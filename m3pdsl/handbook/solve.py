@@ -47,6 +47,7 @@ from m3pdsl.backends.solve import (
     MILP_QP_MESSAGE,
     OPTIMALITY_TOLERANCE,
     first_hand_infeasible,
+    resolve_time_limit,
     time_left,
 )
 from m3pdsl.backends.solve import solve as backend_solve
@@ -347,7 +348,7 @@ def solve_problem(
     var_dict: dict[str, Any] | None = None,
     *,
     solver: str = "highs",
-    time_limit: float | None = None,
+    time_limit: float | str | None = None,
     verbose: bool = False,
 ) -> tuple[str, float | None, dict[str, Any]]:
     """Solve the constraints with the objective and write the values into the variables.
@@ -357,8 +358,10 @@ def solve_problem(
     objective's value (None without a solution) and ``{key: value}`` for every entry of
     `var_dict` (None without a solution). `solver` is any solver of the CVXPY backend
     (``m3p solvers`` lists them); a quadratic objective on a MILP-only solver goes through the
-    ``milp+qp`` strategy.
+    ``milp+qp`` strategy. `time_limit` is in seconds, 60 when not given
+    (``backends.solve.DEFAULT_TIME_LIMIT``); ``"none"`` lifts it.
     """
+    time_limit = resolve_time_limit(time_limit)
     s = current()
     cons = _flatten(constraints)
     used = {v.id for c in cons for v in c.variables()}

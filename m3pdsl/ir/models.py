@@ -236,6 +236,9 @@ class Discretization(_Model):
     side_width: float | None = None
     membership: Literal["bigm", "hull"] | None = None
     seed: int | None = None
+    # "auto" (the default): when the MIP has no solution, the compiler raises what the mission
+    # left open (segments, regions, facets, resolution, side width, steps) and solves again
+    refine: Literal["auto", "off"] | None = None
 
 
 Backend = Literal["cvxpy", "pyomo"]
@@ -245,7 +248,8 @@ SolverName = Literal["highs", "scip", "gurobi", "cbc", "glpk", "cplex", "mosek",
 class SolveSettings(_Model):
     backend: Backend | None = None
     solver: SolverName | None = None
-    time_limit: float | None = None
+    # seconds; None: the default (`pipeline.DEFAULT_TIME_LIMIT`); "none": no limit
+    time_limit: float | Literal["none"] | None = None
     gap: float | None = None
     threads: int | None = None
     strategy: Literal["joint", "sequential"] | None = None

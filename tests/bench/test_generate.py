@@ -249,7 +249,7 @@ def test_an_infeasible_grasp_composition_is_kept_on_its_first_draw():
     task = next(t for t in build_plan() if t.infeasible and t.family == "uav+ik+grasp")
     rec, timing = make_sample(task, 0)
     assert rec["expected_status"] == "infeasible" and timing["redraws"] == 0
-    assert "proved by the hand's grasp alone" in rec["reference_message"]
+    assert "no two points on the faces of `part`" in rec["reference_message"]  # a proof
     assert timing["solve_s"] < 5
     got = check_sample(rec, time_limit=30)
     assert got["ok"] and got["status"] == "infeasible", got

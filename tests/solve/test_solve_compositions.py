@@ -40,7 +40,7 @@ def test_composition_solves_jointly_and_verifies(composition, backend):
     assert links and all(c.ok for c in links)
 
 
-def test_an_over_constrained_interface_is_infeasible_naming_the_coupling():
+def test_an_over_constrained_interface_has_no_plan_naming_the_coupling():
     """Both bipeds must end at the meeting point, but it is fixed out of the second one's reach
     in its steps: each walk alone is fine, the coupling is not."""
     text = (MISSIONS / "multi_footstep.m3p").read_text()
@@ -50,23 +50,25 @@ def test_an_over_constrained_interface_is_infeasible_naming_the_coupling():
         "minimize steps(alice) + steps(bob)",
     )
     sol = solve_mission(compile_text(text), time_limit=30)
-    assert sol.status is Status.INFEASIBLE
-    assert "not all together" in sol.message
+    # the MIP is infeasible at every refinement, but nothing proves the mission itself is
+    assert sol.status is Status.NO_PLAN
+    assert "no plan was found for all together" in sol.message
     assert "`alice.goal = meet`" in sol.message and "distance(meet, bob.left)" in sol.message
 
 
 def test_a_grasp_that_cannot_close_proves_the_joint_mission_infeasible():
-    """The drone, the gripper's chain and the hand share one MIP, but the hand's grasp rows
-    alone have no solution: the check before the joint solve says so, in the hand's terms, and
-    the paper-format program of the same mission gets the same status."""
+    """The drone, the gripper's chain and the hand share one MIP, but no two points of the
+    object's faces hold it in force closure at this friction: the proof comes before any MIP, in
+    the hand's terms, and the paper-format program of the same mission (whose hands-alone check
+    finds no closure among the candidates) gets the same status."""
     from m3pdsl.handbook.session import current, reset_session
     from m3pdsl.translate import mission_to_program
 
     mission = load_mission(MISSIONS / "uav_ik_grasp_no_closure.m3p")
     sol = solve_mission(mission, time_limit=10)
     assert sol.status is Status.INFEASIBLE
-    assert "force closure" in sol.message and "proved by the hand's grasp alone" in sol.message
-    assert sol.result is None and sol.times["grasp check"] < 5 and "solve" not in sol.times
+    assert "no two points on the faces of `part` hold it in force closure" in sol.message
+    assert sol.result is None and sol.times["proofs"] < 5
 
     import m3pdsl.handbook as hb
 

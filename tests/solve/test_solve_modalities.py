@@ -85,12 +85,23 @@ def test_the_plan_reads_back_as_geometry():
 
 
 def test_a_side_style_on_an_arm_is_met_or_refused_with_a_reason():
-    sol = solve_mission(compile_text(ARM.replace("samples 2", "samples 2\n  pass above top")))
+    sol = solve_mission(
+        compile_text(ARM.replace("samples 2", "samples 2\n  pass above top")), time_limit=60
+    )
     assert sol.verified, sol.verdict.summary()
     assert any(c.name == "side" and c.ok for c in sol.verdict.checks)
-    sol = solve_mission(compile_text(ARM.replace("samples 2", "samples 2\n  pass left of top")))
-    assert sol.status is Status.INFEASIBLE
-    assert "reaches its target, but not with `pass left of top`" in sol.message
+    # a point of the chain in the strip left of `top` (not a link in a 0.2 wide side box)
+    sol = solve_mission(
+        compile_text(ARM.replace("samples 2", "samples 2\n  pass left of top")), time_limit=60
+    )
+    assert sol.verified, sol.verdict.summary()
+    assert any(c.name == "side" and c.ok and "left strip" in c.detail for c in sol.verdict.checks)
+    # a side the chain cannot reach with its tip 0.1 above `top` is still refused
+    sol = solve_mission(
+        compile_text(ARM.replace("samples 2", "samples 2\n  pass right of top")), time_limit=60
+    )
+    assert sol.status is Status.NO_PLAN
+    assert "reaches its target, but not with `pass right of top`" in sol.message
 
 
 def test_target_out_of_reach_is_caught_by_the_checker():
@@ -103,23 +114,37 @@ def test_target_out_of_reach_is_caught_by_the_checker():
     assert any(d.code.startswith("E4") for d in err.value.diagnostics)
 
 
-def test_a_walled_in_target_is_infeasible_with_a_reason():
+def _penned(right_wall: str) -> str:
+    """The ARM mission with its target moved into a pen of three walls over `top`."""
     walls = (
-        "obstacle l = box (0.3, 0.7) .. (0.4, 1.3)\nobstacle r = box (0.8, 0.7) .. (0.9, 1.3)\n"
+        "obstacle l = box (0.3, 0.7) .. (0.4, 1.3)\n"
+        f"obstacle r = box {right_wall}\n"
         "obstacle t = box (0.4, 1.2) .. (0.8, 1.3)\n"
     )
-    walled = ARM.replace("agent arm", walls + "agent arm").replace(
+    return ARM.replace("agent arm", walls + "agent arm").replace(
         "target (0.6, 0.8)", "target (0.6, 0.9)"
     )
-    sol = solve_mission(compile_text(walled), time_limit=60)
-    assert sol.status is Status.INFEASIBLE
-    assert "cannot reach its target" in sol.message
+
+
+def test_a_target_behind_a_narrow_gap_has_no_plan_and_says_why():
+    """A 0.1 gap at the pen's corner: a curve could slip in, straight links cannot, but nothing
+    here proves that, so the answer is `no plan at this discretization`, not `infeasible`."""
+    sol = solve_mission(compile_text(_penned("(0.8, 0.7) .. (0.9, 1.3)")), time_limit=60)
+    assert sol.status is Status.NO_PLAN
+    assert "found no way to reach its target" in sol.message
+    assert "tried" in sol.message and "arm facets 16, 32, 64" in sol.message
+
+
+def test_a_walled_in_target_is_infeasible_with_its_proof():
+    sol = solve_mission(compile_text(_penned("(0.7, 0.6) .. (0.9, 1.3)")), time_limit=60)
+    assert sol.status is Status.INFEASIBLE and sol.result is None  # proved before any MIP
+    assert "cannot reach its target" in sol.message and "different pieces" in sol.message
 
 
 def test_a_walk_with_too_few_steps_is_infeasible_with_a_reason():
     sol = solve_mission(compile_text(BIPED.replace("steps 12", "steps 5")), time_limit=60)
     assert sol.status is Status.INFEASIBLE
-    assert "give more `steps`" in sol.message
+    assert "cannot reach its goal" in sol.message and "or more" in sol.message
 
 
 def test_two_contacts_without_closure_say_so():

@@ -271,12 +271,14 @@ def test_infeasible_plans_say_why():
         "agent d : uav { start (-2, 0) goal (2, 0) segments 4 }\n"
     )
     sol = solve_mission(walled, time_limit=30)
-    assert sol.status is Status.INFEASIBLE
-    assert "no chain of overlapping safe regions joins the start and goal of `d`" in sol.message
+    assert sol.status is Status.INFEASIBLE  # a proof about the free space, before any MIP
+    assert "lie in different pieces of the free space" in sol.message and sol.result is None
     short = compile_text(
         BOX + "agent d : uav { start (-2.5, -2.5) goal (2.5, 2.5) segments 3 circle box1 ccw }\n"
     )
     sol = solve_mission(short, time_limit=30)
-    assert sol.status is Status.INFEASIBLE
+    # too few segments fixed by hand: no plan at this discretization, never `infeasible`
+    assert sol.status is Status.NO_PLAN
+    assert sol.message.startswith("no plan at this discretization")
     # the route the compiler finds says how many
     assert "`d` has 3 segments" in sol.message and "or more" in sol.message

@@ -17,7 +17,7 @@ def test_sequential_fails_where_the_first_stage_picks_a_bad_interface():
     """The drone chooses the handoff for its own smoothness; the arm then cannot reach."""
     mission = load_mission(MISSIONS / "uav_ik_handoff.m3p")
     seq = solve_mission(mission, strategy="sequential", time_limit=60)
-    assert seq.status is Status.INFEASIBLE
+    assert seq.status is Status.NO_PLAN  # the first stage's choice, not the mission
     assert "stage 2 of 2 (`arm`) found no plan with the interfaces" in seq.message
     assert "`arm.base` = `handoff` = (" in seq.message
     joint = solve_mission(mission, time_limit=60)
@@ -47,7 +47,7 @@ def test_cli_takes_the_strategy():
         capture_output=True,
         text=True,
     )
-    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert proc.returncode == 7, proc.stdout + proc.stderr  # no plan, not a proof
     assert "stage 2 of 2" in proc.stdout
 
 
