@@ -75,6 +75,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from uav_missions import GeneratedMission, generate_missions  # noqa: E402
 
+from m3pdsl.bench.ompl import load_ompl, planning_setup  # noqa: E402
 from m3pdsl.geometry import shapes  # noqa: E402
 from m3pdsl.geometry.regions import turning_centre  # noqa: E402
 from m3pdsl.ir import models as ir  # noqa: E402
@@ -89,20 +90,6 @@ TOL = 1e-5  # the verifier's tolerance: how deep a point may lie in an obstacle
 SAMPLES = 200  # samples per Bezier segment of the MIP curve (the verifier's default)
 PATH_CHECKS = ("start", "goal", "workspace", "collision", "pass", "circle", "order")
 PAPER = {"RRT*": (0.95, 1.48), "BIT*": (0.93, 1.46)}  # length / smoothness ratio, planner / MIP
-
-
-def load_ompl():
-    """OMPL's base, geometric and util modules, or an ImportError that says how to get them."""
-    try:
-        from ompl import base as ob
-        from ompl import geometric as og
-        from ompl import util as ou
-    except ImportError as err:
-        raise ImportError(
-            "OMPL's Python bindings are not installed: pip install -e '.[planners]' "
-            f"(or pip install ompl) ({err})"
-        ) from err
-    return ob, og, ou
 
 
 _SEEDED: list[int] = []
@@ -322,26 +309,6 @@ class Scene:
 # planning
 
 
-_EXACT: list[type] = []
-
-
-def _exact_motion_class() -> type:
-    """An OMPL motion validator that accepts an edge when `Scene.segment_ok` does."""
-    if not _EXACT:
-        ob, _, _ = load_ompl()
-
-        class ExactMotion(ob.MotionValidator):
-            def __init__(self, si, scene: Scene):
-                super().__init__(si)
-                self.scene = scene
-
-            def checkMotion(self, s1, s2) -> bool:
-                return self.scene.segment_ok(s1, s2)
-
-        _EXACT.append(ExactMotion)
-    return _EXACT[0]
-
-
 @dataclass
 class Leg:
     exact: bool
@@ -364,28 +331,11 @@ def plan_leg(
     resolution: float,
 ) -> Leg:
     """One OMPL solve from a to b; the raw path (interpolated) and its simplified copy."""
-    ob, og, _ = load_ompl()
+    _, og, _ = load_ompl()
     d = scene.dim
-    space = ob.RealVectorStateSpace(d)
-    bounds = ob.RealVectorBounds(d)
-    for k in range(d):
-        bounds.setLow(k, scene.lower[k])
-        bounds.setHigh(k, scene.upper[k])
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(scene.point_ok)
-    si = ss.getSpaceInformation()
-    si.setStateValidityCheckingResolution(resolution)
-    validator = None
-    if motion == "exact":
-        validator = _exact_motion_class()(si, scene)
-        si.setMotionValidator(validator)
-    start, goal = space.allocState(), space.allocState()
-    for k in range(d):
-        start[k], goal[k] = float(a[k]), float(b[k])
-    ss.setStartAndGoalStates(start, goal)
-    ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-    ss.setPlanner(og.RRTstar(si) if planner == "RRT*" else og.BITstar(si))
+    exact = scene.segment_ok if motion == "exact" else None
+    ss, validator = planning_setup(scene.lower, scene.upper, a, b, scene.point_ok, planner, exact)
+    ss.getSpaceInformation().setStateValidityCheckingResolution(resolution)
     t0 = time.perf_counter()
     ss.solve(budget)
     elapsed = time.perf_counter() - t0

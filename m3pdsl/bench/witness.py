@@ -46,6 +46,7 @@ import numpy as np
 from m3pdsl.bench import compositions, modalities
 from m3pdsl.bench.generate import FAMILIES
 from m3pdsl.bench.modalities import Redraw, _boxes
+from m3pdsl.bench.ompl import load_ompl, planning_setup
 from m3pdsl.bench.uav import _r
 from m3pdsl.compiler import compile_text
 from m3pdsl.compiler.printer import mission_to_text
@@ -195,61 +196,21 @@ def _chain_gap(P: np.ndarray, solids: Iterable[shapes.ConvexShape]) -> float:
 # OMPL legs
 
 
-def _ompl():
-    try:
-        from ompl import base as ob
-        from ompl import geometric as og
-        from ompl import util as ou
-    except ImportError as err:  # pragma: no cover - OMPL is a dependency of the bench
-        raise ImportError(
-            f"witness UAV paths and walks need OMPL's Python bindings: pip install ompl ({err})"
-        ) from err
-    ou.setLogLevel(ou.LOG_NONE)
-    return ob, og, ou
-
-
-_MOTION: list[type] = []
-
-
-def _motion_class() -> type:
-    if not _MOTION:
-        ob, _, _ = _ompl()
-
-        class _Motion(ob.MotionValidator):
-            def __init__(self, si, scene: _Scene):
-                super().__init__(si)
-                self.scene = scene
-
-            def checkMotion(self, s1, s2) -> bool:
-                return self.scene.segment_ok((s1[0], s1[1]), (s2[0], s2[1]))
-
-        _MOTION.append(_Motion)
-    return _MOTION[0]
-
-
 def _plan_leg(scene: _Scene, a, b, planner: str, seed: int) -> np.ndarray | None:
     """An OMPL path from a to b (exact edges against the grown solids), or None. OMPL's RNG is
     reseeded for this leg and the planner stops after `OMPL_ITERATIONS` iterations, so the path
     depends on `seed` alone."""
-    ob, og, ou = _ompl()
+    ob, _, ou = load_ompl()
     ou.RNG.setSeed(int(seed))
-    space = ob.RealVectorStateSpace(2)
-    bounds = ob.RealVectorBounds(2)
-    for k in range(2):
-        bounds.setLow(k, scene.lo[k])
-        bounds.setHigh(k, scene.hi[k])
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    ss.setStateValidityChecker(lambda s: scene.point_ok((s[0], s[1])))
-    si = ss.getSpaceInformation()
-    validator = _motion_class()(si, scene)
-    si.setMotionValidator(validator)
-    start, goal = space.allocState(), space.allocState()
-    for k in range(2):
-        start[k], goal[k] = float(a[k]), float(b[k])
-    ss.setStartAndGoalStates(start, goal)
-    ss.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
-    ss.setPlanner(og.RRTstar(si) if planner == "RRT*" else og.BITstar(si))
+    ss, validator = planning_setup(
+        scene.lo,
+        scene.hi,
+        a,
+        b,
+        lambda s: scene.point_ok((s[0], s[1])),
+        planner,
+        lambda s1, s2: scene.segment_ok((s1[0], s1[1]), (s2[0], s2[1])),
+    )
     count = [0]
 
     def done() -> bool:
@@ -1115,16 +1076,23 @@ def _styles_for(rng, w, start, goal, index: int) -> list[ir.Instruction]:
     return _draw_styles(rng, names, by_name, w.solids, start, goal, recipe, lo, hi)
 
 
-def _footstep_ik(rng, index: int):
-    w = _world(rng, 4.0, (0.5, 1.4))
+def _arm_in_world(rng, w, where: str):
+    """Links, a margin off the boxes, a free base point and an exact chain from it, clear of the
+    world's solids by the margin and with its tip off them: (links, margin, base, pivots)."""
     links = compositions._links(rng)
     margin = _arm_near(rng)
-    stance = w.point()
+    base = w.point()
     P = _rounded_chain(
-        rng, stance, links, lambda Q: _chain_valid(Q, w.solids, [w.lo] * 2, [w.hi] * 2, margin)
+        rng, base, links, lambda Q: _chain_valid(Q, w.solids, [w.lo] * 2, [w.hi] * 2, margin)
     )
     if P is None or not w.clear(P[-1], 0.05):
-        raise Redraw("no clear chain from the stance")
+        raise Redraw(f"no clear chain from {where}")
+    return links, margin, base, P
+
+
+def _footstep_ik(rng, index: int):
+    w = _world(rng, 4.0, (0.5, 1.4))
+    links, margin, stance, P = _arm_in_world(rng, w, "the stance")
     target = P[-1]
     left, right, step, steps = compositions._feet(w, stance, [target])
     walker = ir.BipedAgent(
@@ -1151,14 +1119,7 @@ def _footstep_ik(rng, index: int):
 
 def _uav_ik(rng, index: int):
     w = _world(rng, 3.0, (0.4, 1.1))
-    links = compositions._links(rng)
-    margin = _arm_near(rng)
-    handoff = w.point()
-    P = _rounded_chain(
-        rng, handoff, links, lambda Q: _chain_valid(Q, w.solids, [w.lo] * 2, [w.hi] * 2, margin)
-    )
-    if P is None or not w.clear(P[-1], 0.05):
-        raise Redraw("no clear chain from the handoff")
+    links, margin, handoff, P = _arm_in_world(rng, w, "the handoff")
     start = w.point([P[-1]], near=handoff, dist=(1.5, 6.0))
     drone = ir.UavAgent(
         name="drone",

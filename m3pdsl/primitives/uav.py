@@ -562,18 +562,7 @@ def add_order(
     for k, p in enumerate(then.start):
         # the up-events before the switch may not be dropped (v >= u - Z), the down-events
         # after it count still, which only loosens rows already met at the switch
-        v = model.add_vars(f"{name}.wait{k}.up", n, lb=0.0, ub=1.0).index.reshape(-1)
-        r, c = _sum_rows(p.up)
-        add_triplets(
-            model,
-            f"{name}.wait{k}.ge",
-            np.r_[a, r, a],
-            np.r_[v, c, z],
-            np.r_[np.ones(n), -np.ones(c.size), np.ones(n)],
-            n,
-            ">=",
-            0.0,
-        )
+        v = before(f"wait{k}.up", p.up, "down")
         if not p.down.shape[1]:
             add_triplets(
                 model,
