@@ -300,12 +300,16 @@ def _no_plan(mission, current, sol, rounds, limit, t0) -> MissionSolution:
         reason = sol.explanation or explain_no_plan(current, sol.lowered, probe)
     reason = reason or sol.explanation or sol.message
     tried = _tried_text(rounds)
-    fixed = sorted({_knob_text(*k) for r in rounds for k in r if k in hand})
+    fixed = sorted({k for r in rounds for k in r if k in hand})
     advice = ""
     if fixed:
-        advice = "; the mission fixes " + ", ".join(f"`{f}`" for f in fixed) + ": raise it"
-        if len(fixed) == 1:
-            advice = advice.replace("raise it", "raise it (finer for resolution, side_width)")
+        # finer is smaller for a spacing or a width, larger for a count
+        steps = [
+            f"{'lower' if knob in ('resolution', 'side_width') else 'raise'} "
+            f"`{_knob_text(owner, knob)}`"
+            for owner, knob in fixed
+        ]
+        advice = "; the mission fixes what the compiler would refine: " + ", ".join(steps)
     if (mission.discretization or ir.Discretization()).refine == "off":
         advice += "; the compiler did not refine (`discretize { refine off }`): drop it"
     status = Status.TIME_LIMIT if sol.status is Status.TIME_LIMIT else Status.NO_PLAN

@@ -105,7 +105,7 @@ def test_what_the_mission_fixes_by_hand_stays_fixed_and_is_named():
     sol = solve_mission(compile_text(text), time_limit=60)
     assert sol.status is Status.NO_PLAN
     assert all(r[("discretize", "side_width")] == 0.2 for r in sol.refinement)
-    assert "the mission fixes `side_width`: raise it" in sol.message
+    assert "the mission fixes what the compiler would refine: lower `side_width`" in sol.message
 
 
 def test_time_limits_default_bound_and_lift():
