@@ -428,10 +428,9 @@ def _multi_uav(rng, knobs: Knobs):
     return w.mission(agents, objective, ["meet"], distances=distances), info
 
 
-def _multi_footstep(rng, knobs: Knobs):
-    w = _World(rng, 4.0, (0.5, 1.4), knobs=knobs)
-    meet = w.point()
-    n = int(rng.integers(knobs.agents[0], knobs.agents[1] + 1))
+def walkers_to(w, meet: np.ndarray, n: int) -> list[ir.BipedAgent]:
+    """`n` bipeds `walker1..n`, each on feet `_feet` places clear of the others', all walking to
+    the shared point `meet`."""
     taken: list[np.ndarray] = []
     agents = []
     for i in range(n):
@@ -447,6 +446,14 @@ def _multi_footstep(rng, knobs: Knobs):
                 step_length=step,
             )
         )
+    return agents
+
+
+def _multi_footstep(rng, knobs: Knobs):
+    w = _World(rng, 4.0, (0.5, 1.4), knobs=knobs)
+    meet = w.point()
+    n = int(rng.integers(knobs.agents[0], knobs.agents[1] + 1))
+    agents = walkers_to(w, meet, n)
     objective = _minimize(*(_term(ir.Measure.STEPS, a.name) for a in agents))
     info = {"obstacles": len(w.boxes), "bipeds": n, "steps": [a.steps for a in agents]}
     return w.mission(agents, objective, ["meet"]), info

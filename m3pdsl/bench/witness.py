@@ -1217,21 +1217,7 @@ def _multi_footstep(rng, index: int):
     w = _world(rng, 4.0, (0.5, 1.4))
     meet = w.point()
     n = int(rng.integers(2, 4))
-    taken: list[np.ndarray] = []
-    agents = []
-    for i in range(n):
-        left, right, step, steps = compositions._feet(w, meet, taken)
-        taken += [left, right]
-        agents.append(
-            ir.BipedAgent(
-                name=f"walker{i + 1}",
-                left=_vec(left),
-                right=_vec(right),
-                goal=ir.Ref(name="meet"),
-                steps=steps,
-                step_length=step,
-            )
-        )
+    agents = compositions.walkers_to(w, meet, n)
     objective = compositions._minimize(
         *(compositions._term(ir.Measure.STEPS, a.name) for a in agents)
     )
