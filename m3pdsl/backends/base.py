@@ -47,6 +47,8 @@ class SolveOptions:
     gap: float | None = None
     threads: int | None = None
     verbose: bool = False
+    start: np.ndarray | None = None
+    """A MIP start: a point the search may begin from (backends that cannot take one ignore it)."""
 
 
 @dataclass

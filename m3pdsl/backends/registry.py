@@ -8,11 +8,16 @@ from typing import Any
 from m3pdsl.backends.base import Backend
 from m3pdsl.backends.capabilities import Availability
 from m3pdsl.backends.cvxpy_backend import CvxpyBackend
+from m3pdsl.backends.direct_backend import DirectBackend
 from m3pdsl.backends.pyomo_backend import PyomoBackend
 from m3pdsl.backends.result import SolverError
 from m3pdsl.model import ProblemClass
 
-BACKENDS: dict[str, type[Backend]] = {"cvxpy": CvxpyBackend, "pyomo": PyomoBackend}
+BACKENDS: dict[str, type[Backend]] = {
+    "cvxpy": CvxpyBackend,
+    "pyomo": PyomoBackend,
+    "direct": DirectBackend,
+}
 _INSTANCES: dict[str, Backend] = {}
 
 

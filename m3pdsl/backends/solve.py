@@ -19,13 +19,31 @@ MIQP strategies (``miqp=``):
   feasibility problem with each hint's columns fixed is tried first, each with at most
   ``HINT_SHARE`` of the time left, before the whole feasibility problem.
   The two QP stages go to ``qp_solver``: ``"auto"`` takes Clarabel (an interior-point solver
-  that ships with CVXPY) where it is installed, else the MILP solver itself; measured on a
-  4,000-column trajectory QP, Clarabel took 0.09 s where HiGHS's active-set QP took 15 s.
+  that ships with CVXPY) where it is installed, handed the arrays directly (the ``direct``
+  backend: no CVXPY canonicalization, which took most of a trajectory QP's time), else the
+  MILP solver itself; measured on a 4,000-column trajectory QP, Clarabel took 0.09 s where
+  HiGHS's active-set QP took 15 s.
   ``qp_solver="highs"`` (or ``"pyomo/highs"``) keeps every stage on one solver.
 * ``"auto"``: native when the solver can, else ``milp+qp``.
 
 A native solve that stops at a limit without a solution tries the ``hints`` the same way, on
 the model itself; a solution found so is reported FEASIBLE without a bound.
+
+Searches (``search=``), given ``hints``:
+
+* ``"full"``: the search above; the hints only where it finds nothing.
+* ``"hint"``: the hints in turn, each completed (its columns fixed, the rest solved with the
+  strategy above) until one gives a solution; the next hint then gets one try to improve on it,
+  started from it (a MIP start) for as long as the first took (``IMPROVE_RATIO``, at least
+  ``IMPROVE_FLOOR_S``). The better of the two is the answer, FEASIBLE (optimal for its
+  assignment, not proved for the model). A route fixes every region binary of a UAV, so its
+  completion is a convex QP solved in a fraction of a second; its corridor, the next hint, is a
+  small MIP. The full search runs only where no hint completes.
+* ``"hint+full"``: the hints' plan first, as for ``"hint"``; then the full search,
+  started from it (a MIP start where the backend takes one), for as long as the completion
+  took (``IMPROVE_RATIO``, at least ``IMPROVE_FLOOR_S``) up to ``improve_time`` seconds, or
+  all that is left where ``improve_time`` is None. Its answer replaces the completion only
+  where its objective is as good or better.
 """
 
 from __future__ import annotations
@@ -49,6 +67,7 @@ from m3pdsl.backends.result import LicenseLimitError, SolverError, SolveResult, 
 from m3pdsl.model import FlatModel, ProblemClass
 
 MIQP_STRATEGIES = ("auto", "native", "milp+qp")
+SEARCHES = ("full", "hint", "hint+full")
 MILP_QP_MESSAGE = "MIQP solved as MILP counterpart + fixed-assignment QP"
 OPTIMALITY_TOLERANCE = 1e-6
 FIRST_STAGE_SHARE = 0.5
@@ -65,6 +84,9 @@ def solve(
     miqp: str = "auto",
     qp_solver: str = "auto",
     hints: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+    search: str = "full",
+    improve_time: float | None = None,
+    start: np.ndarray | None = None,
 ) -> SolveResult:
     """Solve a flat model with ``solver`` through ``backend``.
 
@@ -72,7 +94,11 @@ def solve(
     (``"auto"``, ``"<solver>"`` of the same backend, or ``"<backend>/<solver>"``); both are
     described in this module's docstring. ``hints`` are partial assignments (columns, values),
     such as the compiler's routes (`Lowered.hints`), tried in turn when the search stops at a
-    limit without a solution (see the module docstring).
+    limit without a solution (see the module docstring); ``search`` says whether they are tried
+    first (``"hint"``, ``"hint+full"`` with ``improve_time`` for the full search after).
+    ``start`` is a MIP start, a point of ``model`` (for milp+qp, its MILP stage starts from the
+    counterpart's point, `FlatModel.linearized_point`); backends that cannot take one
+    (CVXPY's, Pyomo's) ignore it, the ``direct`` backend's HiGHS takes it.
 
     Raises :class:`SolverError` for a request that cannot be served (unknown or missing solver,
     a problem class or option the solver lacks, a model over Gurobi's size-limited license as
@@ -87,16 +113,61 @@ def solve(
         raise ValueError(f"threads must be at least 1, got {threads!r}")
     if miqp not in MIQP_STRATEGIES:
         raise ValueError(f"unknown MIQP strategy {miqp!r}; use one of {', '.join(MIQP_STRATEGIES)}")
+    if search not in SEARCHES:
+        raise ValueError(f"unknown search {search!r}; use one of {', '.join(SEARCHES)}")
+    if search != "full" and hints and model.has_integers:
+        return _solve_hint_first(
+            model,
+            hints,
+            search,
+            improve_time,
+            dict(
+                backend=backend,
+                solver=solver,
+                time_limit=time_limit,
+                gap=gap,
+                threads=threads,
+                verbose=verbose,
+                miqp=miqp,
+                qp_solver=qp_solver,
+            ),
+        )
     if model.num_vars == 0:
         raise SolverError(f"model {model.name!r} has no variables; nothing to solve")
     model.check_convex()
 
     be = get_backend(backend)
     caps, report = be.require(solver)
+    if model.has_integers and _integers_all_fixed(model):
+        # every integer column pinned (a route's assignment with nothing else left to choose):
+        # the continuous problem, one solve (a QP on the QP stages' solver) instead of a MILP,
+        # its QP and a relaxation
+        cont = model.relaxed()
+        qb, qc = be, caps
+        if cont.problem_class() is ProblemClass.QP:
+            qb, qc = _qp_stage_solver(be, caps, qp_solver, time_limit is not None)
+        res = solve(
+            cont,
+            backend=qb.name,
+            solver=qc.solver,
+            time_limit=time_limit,
+            gap=gap,
+            threads=threads if qc.threads else None,
+            verbose=verbose,
+        )
+        res.model = model
+        res.message = "every integer column fixed: solved as a continuous problem; " + res.message
+        return res
     pclass = model.problem_class()
     strategy = _strategy(be, caps, pclass, miqp)
     _check_options(be, caps, pclass, time_limit, gap, threads)
     options = SolveOptions(time_limit, gap, threads, verbose)
+    if start is not None and model.has_integers:
+        start = np.asarray(start, float)
+        if start.shape != (model.num_vars,) or model.violation(start).worst > INCUMBENT_TOL:
+            start = None  # not a point of the model: no start
+    else:
+        start = None
 
     trivial = _empty_infeasible_row(model)
     if trivial is not None:
@@ -116,7 +187,7 @@ def solve(
     if strategy == "native":
         _check_license(model, caps, report)
         started = time.perf_counter()
-        raw = _run(be, model, caps, options)
+        raw = _run(be, model, caps, dataclasses.replace(options, start=start))
         if raw.x is None and raw.outcome in (Outcome.TIME_LIMIT, Outcome.OTHER_LIMIT) and hints:
             found, spent, note = _search_hints(be, caps, model, hints, options, started)
             stopped = _finish(model, raw, caps, options).message
@@ -135,10 +206,121 @@ def solve(
     qp_be, qp_caps = _qp_stage_solver(be, caps, qp_solver, time_limit is not None)
     lin = model.linearized()
     _check_license(lin, caps, report)
-    return _solve_milp_qp(be, caps, model, lin, options, qp_be, qp_caps, hints)
+    lin_start = None if start is None else model.linearized_point(start)
+    return _solve_milp_qp(be, caps, model, lin, options, qp_be, qp_caps, hints, lin_start)
 
 
 HINT_SHARE = 0.5  # of the time left, the most one hint's search may take
+IMPROVE_RATIO = 1.0  # under "hint+full" with improve_time: the full search's time per hint time
+IMPROVE_FLOOR_S = 0.25  # ... and never less than this
+
+
+def _solve_hint_first(
+    model: FlatModel,
+    hints: Sequence[tuple[np.ndarray, np.ndarray]],
+    search: str,
+    improve_time: float | None,
+    kw: dict,
+) -> SolveResult:
+    """The ``"hint"`` and ``"hint+full"`` searches (see the module docstring)."""
+    started = time.perf_counter()
+    limit = kw["time_limit"]
+    found, notes = None, []
+    sign = -1.0 if model.sense == "maximize" else 1.0
+    for k, (cols, vals) in enumerate(hints):
+        left = time_left(limit, started, 0.0)
+        if left is not None and left <= 0.05 * limit:
+            break
+        share = None if left is None else HINT_SHARE * left
+        if found is not None:
+            # a plan in hand: this hint may improve on it, from it, for as long as it took
+            took = time.perf_counter() - started
+            budget = max(IMPROVE_FLOOR_S, IMPROVE_RATIO * took)
+            share = budget if share is None else min(share, budget)
+        sub = model.with_columns_fixed(cols, vals)
+        start = None
+        if found is not None and sub.violation(found.x).worst <= INCUMBENT_TOL:
+            start = found.x
+        part = solve(sub, **{**kw, "time_limit": share}, start=start)
+        label = f"hint {k + 1} of {len(hints)} (from the compiler's routes)"
+        if part.x is None or model.violation(part.x).worst > INCUMBENT_TOL:
+            notes.append(f"{label} did not complete ({part.status.value})")
+            if found is not None:
+                break  # the try to improve on the plan in hand found nothing
+            continue
+        better = found is None or sign * (part.objective - found.objective) < -(
+            OPTIMALITY_TOLERANCE * max(1.0, abs(found.objective))
+        )
+        if found is None:
+            notes.append(
+                f"{label} completed in {time.perf_counter() - started:.3g} s "
+                f"({part.status.value} for that assignment)"
+            )
+        else:
+            notes.append(f"{label} {'improved on it' if better else 'did not improve on it'}")
+        improving = found is not None
+        if better:
+            found = part
+        if improving:
+            break  # a plan and one try to improve on it: the rest is the full search's
+    spent = time.perf_counter() - started
+
+    def as_feasible(res: SolveResult, extra: str) -> SolveResult:
+        res.model = model
+        res.status = Status.FEASIBLE
+        res.bound, res.gap = None, None
+        res.objective = model.objective_value(res.x)
+        res.wall_time_s = time.perf_counter() - started
+        res.solve_time_s = spent if res is found else res.solve_time_s
+        res.message = "; ".join(p for p in (*notes, extra, res.message) if p)
+        return res
+
+    if found is not None and search == "hint":
+        return as_feasible(found, "the assignment's trajectory, not proved for the model")
+    left = time_left(limit, started, 0.05)
+    full_limit = left
+    if found is not None and improve_time is not None:
+        # as long as the hint took, within [IMPROVE_FLOOR_S, improve_time]: a search worth
+        # having where the first plan came quickly, never one that dwarfs it
+        budget = min(improve_time, max(IMPROVE_FLOOR_S, IMPROVE_RATIO * spent))
+        full_limit = budget if left is None else min(left, budget)
+    if found is not None and full_limit is not None and full_limit < 0.05:
+        return as_feasible(found, "no time left to improve it")
+    full = solve(
+        model,
+        **{**kw, "time_limit": full_limit},
+        hints=hints,
+        search="full",
+        start=None if found is None else found.x,
+    )
+    full.wall_time_s = time.perf_counter() - started
+    if found is None:
+        full.message = "; ".join((*notes, full.message))
+        return full
+    sign = -1.0 if model.sense == "maximize" else 1.0
+    took = "" if full_limit is None else f"{full_limit:.3g} s, "
+    if (
+        full.x is not None
+        and full.objective is not None
+        and sign * (full.objective - found.objective)
+        <= OPTIMALITY_TOLERANCE * max(1.0, abs(found.objective))
+    ):
+        full.message = "; ".join(
+            (
+                *notes,
+                f"the full search ({took}{full.status.value}) gave the plan, as good or better",
+                full.message,
+            )
+        )
+        return full
+    why = f"the full search ({took}{full.status.value}) did not improve on it"
+    res = as_feasible(found, why)
+    if full.bound is not None:
+        res.bound = full.bound
+        res.gap = relative_gap(res.objective, res.bound)
+        if res.gap is not None and res.gap <= OPTIMALITY_TOLERANCE:
+            res.status = Status.OPTIMAL
+    return res
 
 
 def _search_hints(
@@ -163,7 +345,7 @@ def _search_hints(
         )
         spent += run.solve_time_s
         if run.x is not None and model.violation(run.x[: model.num_vars]).worst <= INCUMBENT_TOL:
-            return run, spent, f"hint {k + 1} of {len(hints)} (a route's regions fixed) gave one"
+            return run, spent, f"hint {k + 1} of {len(hints)} (from the compiler's routes) gave one"
     return None, spent, f"none of the {len(hints)} hints gave one"
 
 
@@ -172,7 +354,7 @@ def _qp_stage_solver(
 ) -> tuple[Backend, SolverCapabilities]:
     """The (backend, solver) for the QP stages of milp+qp."""
     if qp_solver == "auto":
-        for name, solver in ((be.name, "clarabel"), ("cvxpy", "clarabel")):
+        for name, solver in (("direct", "clarabel"), (be.name, "clarabel"), ("cvxpy", "clarabel")):
             other = get_backend(name)
             if solver in [c.solver for c in other.known_solvers()] and other.availability(solver):
                 c = other.capabilities(solver)
@@ -266,6 +448,14 @@ def _check_license(model: FlatModel, caps: SolverCapabilities, report: Availabil
     s = model.stats()
     if GUROBI_RESTRICTED.exceeded(s.num_vars, s.num_rows, model.has_quadratic):
         raise LicenseLimitError(GUROBI_RESTRICTED.message(s.num_vars, s.num_rows))
+
+
+def _integers_all_fixed(model: FlatModel) -> bool:
+    """Whether every binary and integer column has one integer value within its bounds."""
+    ints = model.integrality()
+    lb, ub = model.column_bounds()
+    lo, hi = np.ceil(lb[ints] - 1e-9), np.floor(ub[ints] + 1e-9)
+    return bool(np.all(lo == hi))
 
 
 def _empty_infeasible_row(model: FlatModel) -> str | None:
@@ -481,13 +671,15 @@ def _solve_milp_qp(
     qp_be: Backend,
     qp_caps: SolverCapabilities,
     hints: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+    lin_start: np.ndarray | None = None,
 ) -> SolveResult:
-    """The milp+qp strategy (see the module docstring); ``lin`` is ``model.linearized()``."""
+    """The milp+qp strategy (see the module docstring); ``lin`` is ``model.linearized()``,
+    ``lin_start`` a MIP start of it."""
     started = time.perf_counter()
     qp_options = options if qp_caps.threads else dataclasses.replace(options, threads=None)
-    first = options
+    first = dataclasses.replace(options, start=lin_start)
     if options.time_limit is not None:
-        first = dataclasses.replace(options, time_limit=FIRST_STAGE_SHARE * options.time_limit)
+        first = dataclasses.replace(first, time_limit=FIRST_STAGE_SHARE * options.time_limit)
     milp = _run(be, lin, caps, first)
     solve_time = milp.solve_time_s
     fallback = None

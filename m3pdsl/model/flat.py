@@ -884,6 +884,17 @@ class FlatModel:
             m.add_linear_objective(m._fresh(f"{t.name}.l1", m._objective), [(tv, 1.0)], t.weight)
         return m
 
+    def linearized_point(self, x: np.ndarray) -> np.ndarray:
+        """The point of :meth:`linearized` that ``x`` gives: ``x`` with each term's ``t`` at
+        ``|Ax - b|`` (a MIP start for the counterpart from a point of this model)."""
+        x = self._check_x(x)
+        parts = [x]
+        for t in self.sum_squares_terms():
+            if t.weight == 0 or t.num_rows == 0:
+                continue
+            parts.append(np.abs(t.matrix(self._num_vars) @ x - t.b))
+        return np.concatenate(parts)
+
     def with_integers_fixed(self, x: np.ndarray) -> FlatModel:
         """A continuous copy with every binary/integer column fixed to ``round(x)``.
 

@@ -52,7 +52,7 @@ def test_milp_qp_reports_its_assignments_exact_qp_optimum(pair, qp_stage):
     ref = miqp_counterpart_off()
     qp_solver = "auto" if qp_stage == "auto" else pair[1]
     res = solve(ref.model, *pair, miqp="milp+qp", qp_solver=qp_solver)
-    stage = "cvxpy/clarabel" if qp_stage == "auto" else f"{pair[0]}/{pair[1]}"
+    stage = "direct/clarabel" if qp_stage == "auto" else f"{pair[0]}/{pair[1]}"
     assert f"QP stages by {stage}" in res.message
     assert res.status is Status.FEASIBLE
     assert res.objective == pytest.approx(ref.milp_qp_objective, abs=1e-6)
