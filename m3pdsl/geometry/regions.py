@@ -5,6 +5,9 @@ sets, the workspace box as domain) from the mission's own points first, then fro
 an exact cell decomposition of the free space (for box obstacles these cells cover it with few
 convex pieces), then from seeded random samples, skipping seeds an earlier region already holds.
 The same inputs give the same regions.
+
+`box_cover` is the exact alternative for worlds of axis-aligned boxes: boxes whose union is the
+free space, found on the grid the box faces cut (no IRIS, well under a second at 128 boxes).
 """
 
 from __future__ import annotations
@@ -144,6 +147,156 @@ def box_region(lower, upper, label: str) -> Region:
     return Region(np.vstack([eye, -eye]), np.concatenate([hi, -lo]), label)
 
 
+def _compressed_grid(lower, upper, boxes: list[ConvexShape], tol: float):
+    """The cuts along each axis (every box's clipped bounds and the walls, those closer than
+    `tol` merged) and the grid of cells between them, True where a cell is free."""
+    d = lower.size
+    los, his = [], []
+    for o in boxes:
+        lo, hi = o.bounds()
+        lo, hi = np.maximum(lo, lower), np.minimum(hi, upper)
+        if np.all(hi > lo):
+            los.append(lo)
+            his.append(hi)
+    los = np.reshape(los, (-1, d))
+    his = np.reshape(his, (-1, d))
+    cuts, lo_i, hi_i = [], [], []
+    for i in range(d):
+        c = np.unique(np.concatenate([[lower[i], upper[i]], los[:, i], his[:, i]]))
+        keep = np.r_[True, np.diff(c) > tol]  # a sliver between almost equal cuts is no room
+        keep[-1] = True
+        c = c[keep]
+        if len(c) > 2 and c[-1] - c[-2] <= tol:
+            c = np.delete(c, -2)
+        cuts.append(c)
+        # each bound to its nearest cut (a merged one moves by tol at most)
+        lo_i.append(np.abs(los[:, i, None] - c).argmin(axis=1))
+        hi_i.append(np.abs(his[:, i, None] - c).argmin(axis=1))
+    free = np.ones(tuple(len(c) - 1 for c in cuts), bool)
+    for k in range(len(los)):
+        free[tuple(slice(lo_i[i][k], hi_i[i][k]) for i in range(d))] = False
+    return cuts, free
+
+
+def box_cover(
+    lower,
+    upper,
+    boxes: list[ConvexShape],
+    prune: bool = True,
+    label: str = "cover",
+    tol: float = 1e-9,
+) -> list[Region]:
+    """Boxes whose union is exactly the free space of a world of axis-aligned box obstacles
+    (`shapes.is_axis_box`; parts outside the workspace are clipped, touching and overlapping
+    boxes are fine).
+
+    The box faces cut the workspace into a grid of cells, each inside an obstacle or free
+    (`free_cells`' coordinate compression). Free cells are taken in the order of their free
+    extent (the product of the lengths of the free runs through them along each axis, largest
+    first); each one not yet covered seeds a box that grows, one cell at a time and in turn in
+    every direction, while all its cells are free (an O(1) test on prefix sums), and then covers
+    its cells. Boxes overlap where they grow over covered cells, so neighbours share a face or
+    more. With `prune` a box whose every cell another box also covers is dropped (smallest
+    first). The cover is complete by construction: its size is set by the geometry. Cuts closer
+    than `tol` times the workspace's size are merged (boxes that meet up to rounding leave no
+    sliver between them; a region may reach that far into an obstacle). Each box is a `Region`
+    labelled `{label}:k`."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    d = lower.size
+    cuts, free = _compressed_grid(lower, upper, boxes, tol * float(np.max(upper - lower)))
+    shape = free.shape
+    if not free.any():
+        return []
+    # prefix sums of blocked cells: P[j] = blocked cells with every index below j
+    P = np.zeros(tuple(n + 1 for n in shape), np.int64)
+    sums = (~free).astype(np.int64)
+    for i in range(d):
+        sums = sums.cumsum(axis=i)
+    P[(slice(1, None),) * d] = sums
+    corners = [
+        (tuple(bool(bit >> i & 1) for i in range(d)), (-1) ** (d - bin(bit).count("1")))
+        for bit in range(2**d)
+    ]
+
+    def blocked(a, b) -> int:  # blocked cells in the half-open cell box [a, b)
+        return sum(
+            s * P[tuple(b[i] if hi else a[i] for i, hi in enumerate(pick))] for pick, s in corners
+        )
+
+    # the seed order: the largest free extent first
+    widths = [np.diff(c) for c in cuts]
+    score = np.ones(shape)
+    for i in range(d):
+        score = score * _free_runs(free, widths[i], i)
+    order = np.argsort(-score, axis=None, kind="stable")
+    covered = ~free
+    cover: list[tuple[list[int], list[int]]] = []
+    flat_covered = covered.reshape(-1)
+    for flat in order:
+        if flat_covered[flat]:
+            continue
+        a = list(np.unravel_index(flat, shape))
+        b = [x + 1 for x in a]
+        growing = [True] * (2 * d)
+        while any(growing):
+            for k in range(2 * d):
+                if not growing[k]:
+                    continue
+                i, up = divmod(k, 2)
+                na, nb = a.copy(), b.copy()
+                if up:
+                    if b[i] == shape[i]:
+                        growing[k] = False
+                        continue
+                    na[i], nb[i] = b[i], b[i] + 1
+                else:
+                    if a[i] == 0:
+                        growing[k] = False
+                        continue
+                    na[i], nb[i] = a[i] - 1, a[i]
+                if blocked(na, nb):
+                    growing[k] = False
+                elif up:
+                    b[i] += 1
+                else:
+                    a[i] -= 1
+        covered[tuple(slice(a[i], b[i]) for i in range(d))] = True
+        cover.append((a, b))
+    if prune:
+        count = np.zeros(shape, np.int64)
+        for a, b in cover:
+            count[tuple(slice(a[i], b[i]) for i in range(d))] += 1
+        size = [np.prod([cuts[i][b[i]] - cuts[i][a[i]] for i in range(d)]) for a, b in cover]
+        kept = [True] * len(cover)
+        for j in np.argsort(size, kind="stable"):
+            sl = tuple(slice(cover[j][0][i], cover[j][1][i]) for i in range(d))
+            if count[sl].min() >= 2:
+                count[sl] -= 1
+                kept[j] = False
+        cover = [c for c, k in zip(cover, kept, strict=True) if k]
+    return [
+        box_region(
+            [cuts[i][a[i]] for i in range(d)], [cuts[i][b[i]] for i in range(d)], f"{label}:{k}"
+        )
+        for k, (a, b) in enumerate(cover)
+    ]
+
+
+def _free_runs(free: np.ndarray, width: np.ndarray, axis: int) -> np.ndarray:
+    """For every cell, the length (in workspace units, `width` the cells' widths along `axis`)
+    of the run of free cells along `axis` through it (0 for a blocked cell)."""
+    f = np.moveaxis(free, axis, -1)
+    w = np.broadcast_to(width, f.shape) * f
+    # a run's id: blocked cells end runs; the run length is the sum of widths over the run
+    start = np.concatenate([np.ones((*f.shape[:-1], 1), bool), f[..., 1:] & ~f[..., :-1]], -1)
+    run_id = np.cumsum(start | ~f, axis=-1)
+    lines = np.arange(int(np.prod(f.shape[:-1]))).reshape((*f.shape[:-1], 1))
+    key = (lines * (f.shape[-1] + 1) + run_id).reshape(-1)
+    totals = np.bincount(key, weights=w.reshape(-1))
+    out = totals[key].reshape(f.shape) * f
+    return np.moveaxis(out, -1, axis)
+
+
 # side -> (axis, +1 beyond the upper face / -1 beyond the lower face); 2D uses x and y only.
 _SIDE_AXES_2D = {"left": (0, -1), "right": (0, 1), "below": (1, -1), "above": (1, 1)}
 _SIDE_AXES_3D = {
@@ -277,8 +430,9 @@ def adjacency(regions: list[Region], tol: float = 1e-9) -> np.ndarray:
     matrix with a true diagonal.
 
     Separating-axis tests over the regions' own facet normals, from their vertices, decide most
-    pairs at once; in 2D they are exact. A 3D pair no facet normal separates may still be
-    separated by an edge-edge axis, so it gets the exact LP (`regions_overlap`)."""
+    pairs at once; in 2D they are exact, and so they are for two axis-aligned boxes. Another 3D
+    pair no facet normal separates may still be separated by an edge-edge axis, so it gets the
+    exact LP (`regions_overlap`)."""
     n = len(regions)
     if n == 0:
         return np.zeros((0, 0), bool)
@@ -294,7 +448,11 @@ def adjacency(regions: list[Region], tol: float = 1e-9) -> np.ndarray:
     touch = ~apart
     np.fill_diagonal(touch, True)
     if regions[0].dim > 2:
+        # two boxes (every row on an axis) are apart exactly when an axis separates them
+        boxy = np.array([bool(np.all(np.count_nonzero(r.A, axis=1) == 1)) for r in regions])
         for i, j in np.argwhere(np.triu(touch, 1)):
+            if boxy[i] and boxy[j]:
+                continue
             if not regions_overlap(regions[i], regions[j], margin=-tol):
                 touch[i, j] = touch[j, i] = False
     return touch

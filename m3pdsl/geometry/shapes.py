@@ -52,6 +52,24 @@ def box(lower, upper) -> ConvexShape:
     return ConvexShape(A, b, verts)
 
 
+def is_axis_box(shape: ConvexShape, tol: float = 1e-12) -> bool:
+    """Whether the shape is an axis-aligned box: every half-space row is a signed unit vector,
+    and each axis is bounded from both sides (a rectangle given as a polygon counts)."""
+    A = np.asarray(shape.A, float)
+    d = A.shape[1]
+    norms = np.linalg.norm(A, axis=1)
+    if np.any(norms <= 0):
+        return False
+    U = A / norms[:, None]
+    axis = np.argmax(np.abs(U), axis=1)
+    if np.any(np.abs(np.abs(U[np.arange(len(U)), axis]) - 1.0) > tol):
+        return False
+    sign = np.sign(U[np.arange(len(U)), axis])
+    return all(
+        np.any((axis == i) & (sign > 0)) and np.any((axis == i) & (sign < 0)) for i in range(d)
+    )
+
+
 def signed_area(vertices) -> float:
     v = np.asarray(vertices, float)
     x, y = v[:, 0], v[:, 1]
