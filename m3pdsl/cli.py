@@ -495,7 +495,11 @@ def build_parser() -> argparse.ArgumentParser:
         "7 no plan at the discretization used (after refining what the mission left open)",
     )
     p.add_argument("file", metavar="FILE", help="mission file (.m3p), or - for stdin")
-    p.add_argument("--backend", choices=("cvxpy", "pyomo"), help="modelling layer (default cvxpy)")
+    p.add_argument(
+        "--backend",
+        choices=("cvxpy", "pyomo", "direct"),
+        help="modelling layer (default direct: the arrays straight to the solver)",
+    )
     p.add_argument("--solver", help="MIP solver (default highs); see `m3p solvers`")
     p.add_argument(
         "--time-limit",
@@ -507,9 +511,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gap", type=float, help="relative MIP gap")
     p.add_argument(
         "--strategy",
-        choices=("joint", "sequential"),
-        help="joint: every agent in one MIP (default); sequential: one agent at a time in the "
-        "mission's order, each taking the earlier ones' interfaces as fixed",
+        choices=("auto", "route", "gcs", "joint", "sequential"),
+        help="auto (default): the compiler's routes through the safe regions give a plan (a "
+        "convex QP), then the whole MIP gets a short search to improve it; route: the routes' "
+        "plan only (the MIP only where they give none); gcs: route, each route chosen by "
+        "Drake's graph of convex sets; joint: the whole MIP as the paper's programs pose it "
+        "(the routes only where its search finds nothing); sequential: one agent at a time in the mission's order, "
+        "each taking the earlier ones' interfaces as fixed",
     )
     p.add_argument("--plot", metavar="OUT.png", help="write a picture of the plan")
     p.add_argument("--json", metavar="OUT.json", help="write the result as JSON")

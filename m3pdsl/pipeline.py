@@ -35,7 +35,7 @@ from m3pdsl.verify import Verdict
 from m3pdsl.verify.biped import active_steps
 from m3pdsl.verify.mission import ArmPlan, GraspPlan, Plan, WalkPlan, verify_mission
 
-DEFAULT_BACKEND = "cvxpy"
+DEFAULT_BACKEND = "direct"  # the flat model's arrays straight to HiGHS (`backends.direct_backend`)
 DEFAULT_SOLVER = "highs"
 
 
@@ -91,7 +91,10 @@ class MissionSolution:
         }
 
 
-STRATEGIES = ("joint", "sequential")
+STRATEGIES = ("auto", "route", "gcs", "joint", "sequential")
+# how each strategy searches the one MIP (`backends.solve`'s `search`)
+SEARCH_OF = {"auto": "hint+full", "route": "hint", "gcs": "hint", "joint": "full"}
+AUTO_IMPROVE_S = 2.0  # the most the whole MIP searches after the routes' plan, under "auto"
 REFINE_ROUNDS = 3  # the discretization as lowered, then twice refined
 ROUND_SHARE = 0.75  # of the time left, what a round may take when another may follow
 SEGMENT_GROWTH = 1.5  # each refinement: segments, regions and steps times this
@@ -124,16 +127,25 @@ def solve_mission(
     NO_PLAN, after the compiler has refined what the mission left open
     (`discretize { refine auto }`, the default), and its message lists what was tried.
 
-    `strategy` "joint" (the default) solves every agent and coupling in one MIP; "sequential"
-    solves the agents one at a time in the mission's order, each taking the interfaces the
-    earlier ones chose as fixed (the paper's dataset composition and Expert-MIP baseline)."""
+    `strategy` picks how the one MIP of every agent and coupling is searched (`SEARCH_OF`):
+    "route" takes the compiler's routes through the safe regions (`compiler.route`, one per UAV,
+    meeting its instructions) with the region assignment fixed, so the trajectory is a convex
+    QP, and searches the whole MIP only where that has no solution; "gcs" is "route" with each
+    route chosen by Drake's graph of convex sets over the same product graph (`compiler.gcs`:
+    a convex relaxation and rounding, never longer than the Dijkstra route, slower to find);
+    "auto" (the default) takes the routes' plan, then lets the whole MIP search from it as
+    long as the routes took, at most `AUTO_IMPROVE_S` seconds (`backends.solve`); "joint"
+    solves the whole MIP as the paper's programs pose it, the routes only where its
+    own search finds no solution in its share of the time. "sequential" solves the agents
+    one at a time in the mission's order, each taking the interfaces the earlier ones chose as
+    fixed (the paper's dataset composition and Expert-MIP baseline)."""
     settings = mission.solve or ir.SolveSettings()
     backend = backend or settings.backend or DEFAULT_BACKEND
     solver = solver or settings.solver or DEFAULT_SOLVER
     limit = mission_time_limit(time_limit, settings)
     gap = gap if gap is not None else settings.gap
     threads = threads if threads is not None else settings.threads
-    strategy = strategy or settings.strategy or "joint"
+    strategy = strategy or settings.strategy or "auto"
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r}: use {' or '.join(STRATEGIES)}")
     t0 = time.perf_counter()
@@ -150,7 +162,7 @@ def solve_mission(
     if strategy == "sequential" and len(mission.agents) > 1:
         out = _solve_sequential(mission, backend, solver, limit, gap, threads)
     else:
-        out = _solve_refined(mission, backend, solver, limit, gap, threads, t0)
+        out = _solve_refined(mission, backend, solver, limit, gap, threads, t0, strategy)
     out.times = {"proofs": proof_time, **out.times}
     return out
 
@@ -161,7 +173,7 @@ def _knobs(mission: ir.Mission, lowered: Lowered | None) -> dict[tuple[str, str]
     disc = mission.discretization or ir.Discretization()
     out: dict[tuple[str, str], float] = {}
     if lowered is not None:
-        if lowered.regions:
+        if lowered.regions and lowered.region_source != "cover":  # a cover is exact: no knob
             out[("discretize", "regions")] = disc.regions or region_count(mission)
         for n, tr in lowered.trajectories.items():
             out[(n, "segments")] = tr.segments
@@ -236,7 +248,9 @@ def _tried_text(rounds: list[dict[tuple[str, str], float]]) -> str:
     return "; ".join(parts)
 
 
-def _solve_refined(mission, backend, solver, limit, gap, threads, t0) -> MissionSolution:
+def _solve_refined(
+    mission, backend, solver, limit, gap, threads, t0, strategy="auto"
+) -> MissionSolution:
     """Solve at the discretization as lowered; while no plan is found, refine what the mission
     left open and solve again, every round within the one time limit."""
     refine = (mission.discretization or ir.Discretization()).refine != "off"
@@ -255,7 +269,7 @@ def _solve_refined(mission, backend, solver, limit, gap, threads, t0) -> Mission
         last = level == (REFINE_ROUNDS if refine else 1) - 1
         share = left if last or left is None else ROUND_SHARE * left
         try:
-            sol = _solve_once(current, backend, solver, share, gap, threads, level)
+            sol = _solve_once(current, backend, solver, share, gap, threads, level, strategy)
         except LoweringError as e:  # e.g. fewer candidate contacts than fingers at a resolution
             if not refine or last:
                 raise
@@ -324,12 +338,14 @@ def _no_plan(mission, current, sol, rounds, limit, t0) -> MissionSolution:
     return sol
 
 
-def _solve_once(mission, backend, solver, time_limit, gap, threads, level=0) -> MissionSolution:
+def _solve_once(
+    mission, backend, solver, time_limit, gap, threads, level=0, strategy="auto"
+) -> MissionSolution:
     """One lowering and one solve at the mission's discretization; from refinement `level` 1 on
     the lowering adds arms' witness regions (`lower(witnesses=True)`). A MIP without a solution
     comes back INFEASIBLE or TIME_LIMIT about the MIP, not the mission."""
     t0 = time.perf_counter()
-    lowered = lower(mission, witnesses=level > 0)
+    lowered = lower(mission, witnesses=level > 0, routes="gcs" if strategy == "gcs" else "length")
     t1 = time.perf_counter()
     times = {"regions": lowered.region_time_s, "compile": t1 - t0 - lowered.region_time_s}
     if lowered.infeasible is not None:
@@ -354,6 +370,8 @@ def _solve_once(mission, backend, solver, time_limit, gap, threads, level=0) -> 
         gap=gap,
         threads=threads,
         hints=lowered.hints(),
+        search=SEARCH_OF.get(strategy, "full"),
+        improve_time=AUTO_IMPROVE_S if strategy == "auto" else None,
     )
     t2 = time.perf_counter()
     times["solve"] = t2 - t1b

@@ -175,7 +175,7 @@ SETTINGS_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ),
     ),
     "solve": (
-        _p("backend", Kind.WORD, "modelling layer", words=("cvxpy", "pyomo")),
+        _p("backend", Kind.WORD, "modelling layer", words=("cvxpy", "pyomo", "direct")),
         _p(
             "solver",
             Kind.WORD,
@@ -192,7 +192,12 @@ SETTINGS_PARAMS: dict[str, tuple[ParamSpec, ...]] = {
         ),
         _p("gap", Kind.FLOAT, "relative MIP gap", minimum=0),
         _p("threads", Kind.INT, "solver threads", minimum=1),
-        _p("strategy", Kind.WORD, "joint or sequential solve", words=("joint", "sequential")),
+        _p(
+            "strategy",
+            Kind.WORD,
+            "auto, route, gcs, joint or sequential solve",
+            words=("auto", "route", "gcs", "joint", "sequential"),
+        ),
     ),
 }
 

@@ -21,6 +21,7 @@ from m3pdsl.geometry.regions import (
     Ray,
     Region,
     adjacency,
+    box_cover,
     ray_sides,
     ring_boxes,
     safe_regions,
@@ -102,7 +103,13 @@ class Lowered:
     # (`compiler.route`): where the solver may look for a first solution (`hints`), and the
     # fewest segments it can do with (`route_advice`)
     routes: dict[str, np.ndarray] = field(default_factory=dict)
+    # the length of each visit of a route (`route.RouteGeometry.legs`): how a route's segments
+    # are shared out among its regions (`route.spread`)
+    route_legs: dict[str, np.ndarray] = field(default_factory=dict)
     region_time_s: float = 0.0
+    # where `regions` came from: "iris" (`safe_regions`, as many as the `regions` knob asks), or
+    # "cover" (`box_cover`: an exact cover of a box world, its size set by the geometry)
+    region_source: str = "iris"
 
     def route_advice(self) -> str | None:
         """What to change when a UAV's segment count is below its route's length."""
@@ -119,37 +126,57 @@ class Lowered:
 
     def hints(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Partial assignments, as (columns, values), that lead the solver to a first solution
-        when its own search finds none (`backends.solve`): every routed UAV's regions fixed
-        along its route, stretched over its segments (`route.spread`); then a corridor, where
-        each segment may take only the route's regions it could reach with the spare segments
-        (its other region binaries fixed to 0)."""
-        fixed_cols, fixed_vals, corridor = [], [], []
+        (`backends.solve`, its `search`), for every routed UAV at once, in turn:
+
+        1. the route's spread: every region binary fixed along the route, the spare segments
+           to the longest visits (`route.spread`, by the length of each visit): a convex QP, a
+           plan in a fraction of a second where the spread has room at every joint.
+        2. a narrow corridor: each segment may take the regions of the route's visits within
+           `CORRIDOR_REACH` of the visit the spread gives it (its other region binaries fixed
+           to 0), started from the spread's plan: a small MIP that moves the boundaries between
+           visits, where a fixed spread pins a C2 joint in a small corner piece or leaves a
+           segment no room. Measured on the UAV bench missions, its plan had 1/3 to 1/20 of
+           the spread's jerk where the route passes small side-box pieces.
+        3. a wide corridor: each segment may take any visit it could reach with the spare
+           segments (a larger MIP)."""
+        narrow, exact, wide = [], ([], []), []
         for name, path in self.routes.items():
             H = self.trajectories[name].H
             n, _ = H.shape
-            if n < len(path):
+            L = len(path)
+            if n < L:
                 continue  # the writer's count is too short for this route
+            visit = route.spread(np.arange(L), n, self.route_legs.get(name))
             v = np.zeros(H.shape)
-            v[np.arange(n), route.spread(path, n)] = 1.0
-            fixed_cols.append(H.index.reshape(-1))
-            fixed_vals.append(v.reshape(-1))
-            allowed = np.zeros(H.shape, bool)
-            spare = n - len(path)
+            v[np.arange(n), np.asarray(path)[visit]] = 1.0
+            exact[0].append(H.index.reshape(-1))
+            exact[1].append(v.reshape(-1))
+            near = np.zeros(H.shape, bool)
+            far = np.zeros(H.shape, bool)
+            spare = n - L
             for i in range(n):
-                allowed[i, path[max(0, i - spare) : min(i, len(path) - 1) + 1]] = True
-            corridor.append(H.index[~allowed])
-        if not corridor:
+                lo, hi = max(0, visit[i] - CORRIDOR_REACH), visit[i] + CORRIDOR_REACH + 1
+                near[i, path[lo:hi]] = True
+                far[i, path[max(0, i - spare) : min(i, L - 1) + 1]] = True
+            narrow.append(H.index[~near])
+            wide.append(H.index[~far])
+        if not narrow:
             return []
-        off = np.concatenate(corridor)
+        off_near, off_far = np.concatenate(narrow), np.concatenate(wide)
         return [
-            (np.concatenate(fixed_cols), np.concatenate(fixed_vals)),
-            (off, np.zeros(off.size)),
+            (np.concatenate(exact[0]), np.concatenate(exact[1])),
+            (off_near, np.zeros(off_near.size)),
+            (off_far, np.zeros(off_far.size)),
         ]
 
 
 def obstacle_shape(o: ir.Obstacle | ir.GraspObject) -> shapes.ConvexShape:
     s = o.shape
     return shapes.box(s.lower, s.upper) if isinstance(s, ir.Box) else shapes.polygon(s.vertices)
+
+
+CORRIDOR_REACH = 2  # visits either side of a segment's own that the narrow corridor allows
+ROUTE_SLACK = 1.5  # a UAV's default segments: at least this many per region its route visits
 
 
 def default_segments(agent: ir.UavAgent) -> int:
@@ -167,12 +194,32 @@ def region_count(mission: ir.Mission) -> int:
     return max(4, 2 * (len(mission.obstacles) + len(mission.objects)) + 4)
 
 
+def region_source(mission: ir.Mission) -> str:
+    """Where `lower` takes the safe regions from: "cover" (`box_cover`, exact) for a box world
+    the writer gave no `discretize { regions }`, else "iris" (`safe_regions`, the paper's)."""
+    disc = mission.discretization or ir.Discretization()
+    blocked = [obstacle_shape(o) for o in [*mission.obstacles, *mission.objects]]
+    return "cover" if disc.regions is None and all(map(shapes.is_axis_box, blocked)) else "iris"
+
+
+def with_paper_regions(mission: ir.Mission) -> ir.Mission:
+    """The mission with the region count pinned (`region_count`) where it would get the box
+    cover: lowered, it has IRIS regions as the paper's API makes them, and so the same MIP as
+    its Python program (`translate.mission_to_program` states the count; the handbook's
+    `generate_iris_regions` is IRIS)."""
+    if region_source(mission) != "cover":
+        return mission
+    disc = mission.discretization or ir.Discretization()
+    pinned = disc.model_copy(update={"regions": region_count(mission)})
+    return mission.model_copy(update={"discretization": pinned})
+
+
 def segment_counts(mission: ir.Mission) -> dict[str, int]:
-    """The segments `lower` gives each UAV: the writer's count, else `default_segments` or, for
-    a UAV with instructions, the length of its route where that is more (which needs the
-    regions, so the mission is lowered)."""
+    """The segments `lower` gives each UAV: the writer's count, else `default_segments` or
+    `ROUTE_SLACK` times the length of its route where that is more (which needs the regions,
+    so the mission is lowered)."""
     uavs = [a for a in mission.agents if isinstance(a, ir.UavAgent)]
-    if all(a.segments or not a.instructions for a in uavs):
+    if all(a.segments for a in uavs):
         return {a.name: a.segments or default_segments(a) for a in uavs}
     try:
         low = lower(mission)
@@ -294,11 +341,17 @@ def _arm_witnesses(
     return out
 
 
-def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
+def lower(mission: ir.Mission, witnesses: bool = False, routes: str = "length") -> Lowered:
     """The flat MIP of a checked mission. `witnesses` adds, for every arm with a fixed base and
     target, the regions of a witness chain found by sampling joint angles (`_arm_witnesses`):
     a refinement of the region cover that the paper's formulation (and so the handbook's
-    programs) does not have, which the pipeline asks for when the first MIP has no plan."""
+    programs) does not have, which the pipeline asks for when the first MIP has no plan.
+    `routes` picks how each UAV's route is searched: "length" (`route.shortest_route`'s Dijkstra
+    search by portal-to-portal length) or "gcs" (Drake's graph of convex sets over the same
+    product graph, `compiler.gcs.gcs_route`, with the Dijkstra route as a candidate, so never
+    longer; the Dijkstra route where GCS declines: a free end, a graph over its size)."""
+    if routes not in ("length", "gcs"):
+        raise ValueError(f"unknown route search {routes!r}: use 'length' or 'gcs'")
     ws = mission.workspace
     lower_b, upper_b = np.asarray(ws.lower, float), np.asarray(ws.upper, float)
     disc = mission.discretization or ir.Discretization()
@@ -328,11 +381,17 @@ def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
     blocked = obs_list + list(objects.values())
     n_regions = disc.regions or region_count(mission)
     regions: list[Region] = []
+    # a box world the writer gave no region count gets the exact cover of its free space (fast
+    # at any size); a count given by hand keeps IRIS, as the paper does
+    source = region_source(mission)
     # a hand alone picks contacts on its object: nothing moves through free space
     if mission.points or any(not isinstance(a, ir.FingersAgent) for a in mission.agents):
-        regions = safe_regions(
-            lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
-        )
+        if source == "cover":
+            regions = box_cover(lower_b, upper_b, blocked)
+        else:
+            regions = safe_regions(
+                lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
+            )
         model.log_call("generate_iris_regions")
     chain_regions = None
     if holding:
@@ -421,7 +480,7 @@ def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
     }
     # which regions touch: the graph the UAV routes search (`compiler.route`)
     touch = None
-    if any(isinstance(a, ir.UavAgent) and a.instructions for a in mission.agents):
+    if any(isinstance(a, ir.UavAgent) for a in mission.agents):
         touch = adjacency(regions)
     region_time = time.perf_counter() - t0
     result = Lowered(
@@ -431,6 +490,7 @@ def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
         chain_regions=chain_regions,
         witnesses=witnesses,
         region_time_s=region_time,
+        region_source=source,
     )
     if reason is not None:
         result.infeasible = reason
@@ -438,18 +498,22 @@ def lower(mission: ir.Mission, witnesses: bool = False) -> Lowered:
 
     # agents
     columns: dict[str, np.ndarray] = {}
+    meets = _meeting_guesses(mission, regions, classes, fixed)
     for a in mission.agents:
         if isinstance(a, ir.UavAgent):
-            path = None
-            if a.instructions:
-                path = _uav_route(a, regions, touch, pieces, quadrants, rays, classes, fixed)
-            n = a.segments or max(default_segments(a), 0 if path is None else len(path))
+            path, legs = _uav_route(
+                a, regions, touch, pieces, quadrants, rays, classes, fixed, meets, routes
+            )
+            # spare segments beyond one a visit: room for the corridor to move a boundary
+            need = 0 if path is None else math.ceil(ROUTE_SLACK * len(path))
+            n = a.segments or max(default_segments(a), need)
             tr = uav.add_trajectory(
                 model, a.name, n, regions, lower_b, upper_b, disc.big_m, disc.membership or "bigm"
             )
             result.trajectories[a.name] = tr
             if path is not None:
                 result.routes[a.name] = np.asarray(path, np.int64)
+                result.route_legs[a.name] = legs
             columns[f"{a.name}.start"], columns[f"{a.name}.goal"] = tr.start, tr.goal
         elif isinstance(a, ir.ArmAgent | ir.GripperAgent):
             holds = a.name in holding
@@ -672,8 +736,13 @@ def _uav_route(
     rays: dict[tuple, tuple[np.ndarray, np.ndarray]],
     classes: _Classes,
     fixed: dict,
-) -> list[int] | None:
-    """The shortest region route that meets the UAV's instructions (`compiler.route`)."""
+    meets: dict[str, np.ndarray],
+    search: str = "length",
+) -> tuple[list[int] | None, np.ndarray | None]:
+    """The shortest region route that meets the UAV's instructions (`compiler.route`), by
+    length where the UAV's ends are known (fixed, or a meeting point's guess in `meets`), and
+    its legs; the route of fewest regions where the writer's segment count is below the
+    shortest one's length."""
     instructions = []
     for ins in a.instructions:
         seq = []
@@ -691,15 +760,71 @@ def _uav_route(
                 )
                 seq.append(route.PassStyle(main, (e0, e1), s.times))
         instructions.append(seq)
-    ends = []
+    ends, points = [], []
     for q in ("start", "goal"):
-        p = _value_of(classes, fixed, f"{a.name}.{q}")
+        node = f"{a.name}.{q}"
+        p = _value_of(classes, fixed, node)
+        if p is None:
+            p = meets.get(classes.find(node))
+        points.append(p)
         ends.append(
             range(len(regions))
             if p is None
             else [i for i, r in enumerate(regions) if r.contains(p)]
         )
-    return route.shortest_route(touch, ends[0], ends[1], instructions)
+    geometry = route.RouteGeometry(regions, points[0], points[1])
+    path = route.shortest_route(touch, ends[0], ends[1], instructions, geometry)
+    if path is not None and search == "gcs" and points[0] is not None and points[1] is not None:
+        from m3pdsl.compiler.gcs import gcs_route
+
+        found = gcs_route(
+            regions,
+            touch,
+            ends[0],
+            ends[1],
+            instructions,
+            points[0],
+            points[1],
+            time_limit=GCS_TIME_LIMIT_S,
+            order=1,
+            candidates=[path],
+        )
+        if found is not None:
+            path = [int(r) for r in found.route]
+    if path is not None and a.segments is not None and a.segments < len(path):
+        path = route.shortest_route(touch, ends[0], ends[1], instructions)
+    return path, None if path is None else geometry.legs(path)
+
+
+GCS_TIME_LIMIT_S = 10.0  # the most one UAV's GCS route search may take (`lower(routes="gcs")`)
+
+
+def _meeting_guesses(
+    mission: ir.Mission, regions: list[Region], classes: _Classes, fixed: dict
+) -> dict[str, np.ndarray]:
+    """A guess for each free point that UAVs fly to or from (a meeting point): the centre of
+    the region nearest, in the sum of straight-line distances, to the fixed other ends of the
+    UAVs that share it. Only for the routes (`hints`): the MIP chooses the point itself."""
+    ends: dict[str, list[np.ndarray]] = {}
+    for a in mission.agents:
+        if not isinstance(a, ir.UavAgent):
+            continue
+        for q, other in (("start", "goal"), ("goal", "start")):
+            node = f"{a.name}.{q}"
+            far = _value_of(classes, fixed, f"{a.name}.{other}")
+            if _value_of(classes, fixed, node) is None and far is not None:
+                ends.setdefault(classes.find(node), []).append(far)
+    if not ends or not regions:
+        return {}
+    centres = np.array([r.chebyshev_center()[0] for r in regions], float)
+    ok = np.isfinite(centres).all(axis=1)
+    out = {}
+    for root, far in ends.items():
+        cost = sum(np.linalg.norm(centres - f, axis=1) for f in far)
+        cost = np.where(ok, cost, np.inf)
+        if np.isfinite(cost).any():
+            out[root] = centres[int(np.argmin(cost))]
+    return out
 
 
 def _lower_biped(
@@ -746,22 +871,39 @@ def _lower_biped(
     return Walk(fs, np.zeros(2) if mid is None else np.asarray(mid, float), forward)
 
 
+UAV_LENGTH_WEIGHT = 0.01
+"""The weight of a UAV's `length` in the default objective, beside its `smoothness` (weight 1).
+
+The paper minimizes jerk alone. Jerk alone does not price a detour: a zero-jerk parabola that
+swings far out costs nothing, and a drone meeting others looped out to the far wall before
+turning back. The control polygon's squared steps (`length`, the velocity's energy at a fixed
+time per segment) at this weight make wide arcs cost; measured over the UAV bench missions it
+shortens paths by about a fifth at the same solve time (`benchmarks/peers.py` reports the
+length and the paper's curvature). Write `minimize smoothness(u)` for the paper's objective."""
+
+
+def default_objective(mission: ir.Mission) -> ir.Objective:
+    """The objective of a mission that states none: each UAV's smoothness plus
+    `UAV_LENGTH_WEIGHT` times its length, each biped's step count plus 0.1 times its step
+    length, and the grasp robustness of each hand (maximized)."""
+    uavs = [a.name for a in mission.agents if isinstance(a, ir.UavAgent)]
+    walkers = [a.name for a in mission.agents if isinstance(a, ir.BipedAgent)]
+    hands = [a.name for a in mission.agents if isinstance(a, ir.FingersAgent | ir.GripperAgent)]
+    terms = []
+    if uavs:
+        terms.append(ir.Term(measure=ir.Measure.SMOOTHNESS, agents=uavs))
+        terms.append(ir.Term(weight=UAV_LENGTH_WEIGHT, measure=ir.Measure.LENGTH, agents=uavs))
+    if walkers:
+        terms.append(ir.Term(measure=ir.Measure.STEPS, agents=walkers))
+        terms.append(ir.Term(weight=0.1, measure=ir.Measure.LENGTH, agents=walkers))
+    if hands:
+        terms.append(ir.Term(weight=-1.0, measure=ir.Measure.ROBUSTNESS, agents=hands))
+    return ir.Objective(sense="minimize", terms=terms)
+
+
 def _objective(mission: ir.Mission, result: Lowered, classes: _Classes, fixed: dict) -> None:
     model = result.model
-    objective = mission.objective
-    if objective is None:
-        terms = []
-        uavs = [n for n in result.trajectories]
-        if uavs:
-            terms.append(ir.Term(measure=ir.Measure.SMOOTHNESS, agents=uavs))
-        walkers = list(result.walks)
-        if walkers:
-            terms.append(ir.Term(measure=ir.Measure.STEPS, agents=walkers))
-            terms.append(ir.Term(weight=0.1, measure=ir.Measure.LENGTH, agents=walkers))
-        hands = list(result.grasps)
-        if hands:
-            terms.append(ir.Term(weight=-1.0, measure=ir.Measure.ROBUSTNESS, agents=hands))
-        objective = ir.Objective(sense="minimize", terms=terms)
+    objective = mission.objective or default_objective(mission)
     if objective.sense == "maximize":
         model.sense = "maximize"
     for t_i, term in enumerate(objective.terms):

@@ -23,6 +23,7 @@ b and c must not yet be complete in the verifier's sense (`may_be_done`: a circl
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MAX_STATES = 200_000  # give up (no route) beyond this many search states
+_DONE = object()  # a route complete to the goal, in the search queue
 FORBIDDEN = object()  # what `event` returns for a move the MIP's rows forbid
 
 
@@ -132,37 +134,36 @@ class PassStyle:
 Style = CircleStyle | RayStyle | PassStyle
 
 
-def shortest_route(
-    touch: np.ndarray,
-    starts: Sequence[int],
-    goals: Sequence[int],
-    instructions: Sequence[Sequence[Style]],
-) -> list[int] | None:
-    """The shortest sequence of regions from a region in `starts` to one in `goals`, each
-    touching the next (`touch`, from `geometry.regions.adjacency`), along which every instruction
-    (a sequence of styles, done in order) is met; None when there is none within `MAX_STATES`."""
-    n = touch.shape[0]
-    neighbours = [np.flatnonzero(touch[r] & (np.arange(n) != r)).tolist() for r in range(n)]
-    goal_set = set(goals)
-    init = tuple((0, tuple(st.initial() for st in seq)) for seq in instructions)
+class _Search:
+    """The moves of the product graph of (region, progress of every instruction)."""
 
-    def advance(phase: int, states, seq) -> int:
+    def __init__(self, touch, goals, instructions):
+        n = touch.shape[0]
+        self.neighbours = [
+            np.flatnonzero(touch[r] & (np.arange(n) != r)).tolist() for r in range(n)
+        ]
+        self.goal_set = set(goals)
+        self.instructions = instructions
+        self.init = tuple((0, tuple(st.initial() for st in seq)) for seq in instructions)
+
+    @staticmethod
+    def _advance(phase: int, states, seq) -> int:
         while phase < len(seq) - 1 and seq[phase].done(states[phase]):
             phase += 1
         return phase
 
-    def finished(progress) -> bool:
-        for (phase, states), seq in zip(progress, instructions, strict=True):
-            if advance(phase, states, seq) != len(seq) - 1:
+    def finished(self, progress) -> bool:
+        for (phase, states), seq in zip(progress, self.instructions, strict=True):
+            if self._advance(phase, states, seq) != len(seq) - 1:
                 return False
             if not all(st.done(x) for st, x in zip(seq, states, strict=True)):
                 return False
         return True
 
-    def move(progress, r: int, s: int):
+    def move(self, progress, r: int, s: int):
         out = []
-        for (phase, states), seq in zip(progress, instructions, strict=True):
-            phase = advance(phase, states, seq)
+        for (phase, states), seq in zip(progress, self.instructions, strict=True):
+            phase = self._advance(phase, states, seq)
             new = []
             for style, state in zip(seq, states, strict=True):
                 ev = style.event(r, s)
@@ -178,24 +179,144 @@ def shortest_route(
             out.append((phase, tuple(new)))
         return tuple(out)
 
+
+def _walk_back(parent: dict, key) -> list[int]:
+    route = []
+    while key is not None:
+        route.append(key[0])
+        key = parent[key]
+    return route[::-1]
+
+
+@dataclass
+class RouteGeometry:
+    """Where a route's legs run, for a route by length rather than by region count: the UAV's
+    start and goal (None where a coupling leaves them free) and a point shared by each pair of
+    touching regions (`portal`), from which a route's length is measured start to portal to
+    portal to goal."""
+
+    regions: Sequence
+    start: np.ndarray | None = None
+    goal: np.ndarray | None = None
+
+    def __post_init__(self):
+        self._portals: dict[tuple[int, int], np.ndarray] = {}
+        self._centres: dict[int, np.ndarray] = {}
+
+    def centre(self, r: int) -> np.ndarray:
+        if r not in self._centres:
+            self._centres[r] = np.asarray(self.regions[r].chebyshev_center()[0], float)
+        return self._centres[r]
+
+    def portal(self, r: int, s: int) -> np.ndarray:
+        key = (min(r, s), max(r, s))
+        if key not in self._portals:
+            from m3pdsl.geometry.regions import Region
+
+            a, b = self.regions[key[0]], self.regions[key[1]]
+            both = Region(np.vstack([a.A, b.A]), np.concatenate([a.b, b.b]), "portal")
+            c, radius = both.chebyshev_center()
+            if not np.all(np.isfinite(c)) or radius < -1e-6:
+                c = 0.5 * (self.centre(r) + self.centre(s))
+            self._portals[key] = c
+        return self._portals[key]
+
+    def legs(self, route: Sequence[int]) -> np.ndarray:
+        """The length of each visit of `route`: from where it enters a region to where it
+        leaves it (the start and goal at the ends, the region's centre where they are free)."""
+        pts = [self.start if self.start is not None else self.centre(route[0])]
+        pts += [self.portal(a, b) for a, b in itertools.pairwise(route)]
+        pts.append(self.goal if self.goal is not None else self.centre(route[-1]))
+        P = np.asarray(pts, float)
+        return np.linalg.norm(np.diff(P, axis=0), axis=1)
+
+
+def shortest_route(
+    touch: np.ndarray,
+    starts: Sequence[int],
+    goals: Sequence[int],
+    instructions: Sequence[Sequence[Style]],
+    geometry: RouteGeometry | None = None,
+) -> list[int] | None:
+    """The shortest sequence of regions from a region in `starts` to one in `goals`, each
+    touching the next (`touch`, from `geometry.regions.adjacency`), along which every instruction
+    (a sequence of styles, done in order) is met; None when there is none within `MAX_STATES`.
+
+    Shortest is the fewest regions without `geometry` (a breadth-first search), else the
+    shortest polyline from the start through a portal of each move to the goal: a Dijkstra
+    search whose label carries the point where its region was entered (label-setting, so the
+    length of a move depends on the best way found into its state: a heuristic where a later
+    entry point would have been shorter, exact in the number of states it settles)."""
+    if geometry is None:
+        return _fewest_regions(touch, starts, goals, instructions)
+    import heapq
+
+    search = _Search(touch, goals, instructions)
+    parent: dict = {}
+    where: dict = {}
+    best: dict = {}
+    heap: list = []
+    tie = 0
+    for r in dict.fromkeys(starts):
+        key = (r, search.init)
+        p = geometry.start if geometry.start is not None else geometry.centre(r)
+        best[key] = 0.0
+        parent[key] = None
+        where[key] = p
+        heap.append((0.0, tie, key))
+        tie += 1
+    heapq.heapify(heap)
+    settled: set = set()
+    while heap:
+        d, _, key = heapq.heappop(heap)
+        if key[0] is _DONE:
+            return _walk_back(parent, key[1])
+        if key in settled:
+            continue
+        settled.add(key)
+        r, progress = key
+        here = where[key]
+        if r in search.goal_set and search.finished(progress):
+            # the last leg, to the goal, before the route counts as found
+            last = 0.0 if geometry.goal is None else float(np.linalg.norm(geometry.goal - here))
+            heapq.heappush(heap, (d + last, tie, (_DONE, key)))
+            tie += 1
+        for s in search.neighbours[r]:
+            nxt = search.move(progress, r, s)
+            if nxt is None:
+                continue
+            k2 = (s, nxt)
+            if k2 in settled:
+                continue
+            portal = geometry.portal(r, s)
+            d2 = d + float(np.linalg.norm(portal - here)) + 1e-9
+            if d2 < best.get(k2, np.inf):
+                best[k2] = d2
+                parent[k2] = key
+                where[k2] = portal
+                heapq.heappush(heap, (d2, tie, k2))
+                tie += 1
+                if len(best) > MAX_STATES:
+                    return None
+    return None
+
+
+def _fewest_regions(touch, starts, goals, instructions) -> list[int] | None:
+    search = _Search(touch, goals, instructions)
     parent: dict = {}
     queue: deque = deque()
     for r in starts:
-        key = (r, init)
+        key = (r, search.init)
         if key not in parent:
             parent[key] = None
             queue.append(key)
     while queue:
         key = queue.popleft()
         r, progress = key
-        if r in goal_set and finished(progress):
-            route = []
-            while key is not None:
-                route.append(key[0])
-                key = parent[key]
-            return route[::-1]
-        for s in neighbours[r]:
-            nxt = move(progress, r, s)
+        if r in search.goal_set and search.finished(progress):
+            return _walk_back(parent, key)
+        for s in search.neighbours[r]:
+            nxt = search.move(progress, r, s)
             if nxt is None:
                 continue
             k2 = (s, nxt)
@@ -208,13 +329,86 @@ def shortest_route(
     return None
 
 
-def spread(route: Sequence[int], segments: int) -> np.ndarray:
+def product_graph(
+    touch: np.ndarray,
+    starts: Sequence[int],
+    goals: Sequence[int],
+    instructions: Sequence[Sequence[Style]],
+    max_states: int = MAX_STATES,
+):
+    """The reachable part of the product graph the route search walks: (states, edges, sources,
+    targets), a state being (region, progress), an edge a pair of state indices (a move between
+    touching regions the instructions allow), sources the states at a start region with no
+    progress, targets the states at a goal region with every instruction complete. States from
+    which no target can be reached are dropped. None beyond `max_states` states."""
+    search = _Search(touch, goals, instructions)
+    index: dict = {}
+    states: list = []
+    edges: list[tuple[int, int]] = []
+    queue: deque = deque()
+
+    def add(key) -> int:
+        if key not in index:
+            index[key] = len(states)
+            states.append(key)
+            queue.append(key)
+        return index[key]
+
+    sources = [add((r, search.init)) for r in dict.fromkeys(starts)]
+    while queue:
+        key = queue.popleft()
+        if len(states) > max_states:
+            return None
+        r, progress = key
+        i = index[key]
+        for s in search.neighbours[r]:
+            nxt = search.move(progress, r, s)
+            if nxt is not None:
+                edges.append((i, add((s, nxt))))
+    targets = [
+        i
+        for i, (r, progress) in enumerate(states)
+        if r in search.goal_set and search.finished(progress)
+    ]
+    # keep the states that lie on some source-to-target path
+    back: list[list[int]] = [[] for _ in states]
+    for a, b in edges:
+        back[b].append(a)
+    alive = np.zeros(len(states), bool)
+    stack = list(targets)
+    alive[targets] = True
+    while stack:
+        b = stack.pop()
+        for a in back[b]:
+            if not alive[a]:
+                alive[a] = True
+                stack.append(a)
+    keep = np.flatnonzero(alive)
+    new = -np.ones(len(states), np.int64)
+    new[keep] = np.arange(keep.size)
+    return (
+        [states[i] for i in keep],
+        [(int(new[a]), int(new[b])) for a, b in edges if alive[a] and alive[b]],
+        [int(new[i]) for i in sources if alive[i]],
+        [int(new[i]) for i in targets],
+    )
+
+
+def spread(route: Sequence[int], segments: int, legs: Sequence[float] | None = None) -> np.ndarray:
     """The route stretched over `segments` segments (segments >= len(route)): each visit keeps
-    at least one segment, the spare ones go to the visits in turn. Returns the region of each
-    segment."""
+    at least one segment; the spare ones go to the visits in turn, or, given each visit's
+    length (`legs`, `RouteGeometry.legs`), to the longest visits first (largest remainder of
+    their share of the length). Returns the region of each segment."""
     L = len(route)
     if segments < L:
         raise ValueError(f"{segments} segments cannot follow a route of {L} regions")
-    reps = np.full(L, segments // L)
-    reps[: segments % L] += 1
+    if legs is None or L == 1 or not np.isfinite(legs).all() or float(np.sum(legs)) <= 0:
+        reps = np.full(L, segments // L)
+        reps[: segments % L] += 1
+    else:
+        w = np.asarray(legs, float)
+        share = (segments - L) * w / w.sum()
+        reps = 1 + np.floor(share).astype(np.int64)
+        left = segments - int(reps.sum())
+        reps[np.argsort(-(share - np.floor(share)), kind="stable")[:left]] += 1
     return np.repeat(np.asarray(route, np.int64), reps)

@@ -241,7 +241,7 @@ class Discretization(_Model):
     refine: Literal["auto", "off"] | None = None
 
 
-Backend = Literal["cvxpy", "pyomo"]
+Backend = Literal["cvxpy", "pyomo", "direct"]
 SolverName = Literal["highs", "scip", "gurobi", "cbc", "glpk", "cplex", "mosek", "xpress", "copt"]
 
 
@@ -252,7 +252,7 @@ class SolveSettings(_Model):
     time_limit: float | Literal["none"] | None = None
     gap: float | None = None
     threads: int | None = None
-    strategy: Literal["joint", "sequential"] | None = None
+    strategy: Literal["auto", "route", "gcs", "joint", "sequential"] | None = None
 
 
 class Mission(_Model):

@@ -8,6 +8,9 @@ the same MIP: the program's handbook calls write the lowering's blocks, `solve_p
 them as the lowering does and hands them to :func:`m3pdsl.backends.solve` (see
 :mod:`m3pdsl.handbook.flat`), so the solver answers both alike, down to which of several
 optimal assignments it returns.
+Both paths take the mission at the paper's region count (`compiler.lower.with_paper_regions`):
+in a box world the compiler's own default is the exact box cover, which the paper's API has no
+call for.
 
 The record says whether the statuses match and how far the objectives are apart:
 ``|dsl - python| / max(1, |dsl|, |python|)`` (relative, and absolute below 1: the smoothness of
@@ -130,12 +133,14 @@ def roundtrip(
     from the checked mission to the verdict, the Python path's from the mission to the
     sandbox's verified result (translation, a fresh interpreter, imports and all).
     """
+    from m3pdsl.compiler.lower import with_paper_regions
     from m3pdsl.pipeline import solve_mission
     from m3pdsl.sandbox import run_program
     from m3pdsl.translate import mission_to_program
 
+    mission = with_paper_regions(mission)  # the program's IRIS regions, not the box cover
     t0 = time.perf_counter()
-    sol = solve_mission(mission)
+    sol = solve_mission(mission, strategy="joint")  # the one MIP, searched as the program does
     dsl_s = time.perf_counter() - t0
     dsl_status = sol.status.value
     dsl_obj = None if sol.result is None or sol.plan is None else float(sol.result.objective)
@@ -229,9 +234,10 @@ def model_difference(mission: ir.Mission) -> str | None:
     :func:`program_model` of :func:`~m3pdsl.translate.mission_to_program`."""
     import numpy as np
 
-    from m3pdsl.compiler.lower import lower
+    from m3pdsl.compiler.lower import lower, with_paper_regions
     from m3pdsl.translate import mission_to_program
 
+    mission = with_paper_regions(mission)  # the program's IRIS regions, not the box cover
     low = lower(mission)
     if low.infeasible is not None:
         return f"the lowering finds it infeasible before solving: {low.infeasible}"

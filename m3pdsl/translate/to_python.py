@@ -44,9 +44,11 @@ from m3pdsl.compiler.lower import (
     DEFAULT_SIDE_WIDTH,
     _couplings,
     _node,
+    default_objective,
     default_resolution,
     obstacle_shape,
     segment_counts,
+    with_paper_regions,
 )
 from m3pdsl.geometry.regions import turning_centre
 from m3pdsl.ir import models as ir
@@ -245,7 +247,8 @@ class _Translator:
         self.single = len(self.agents) == 1
         self.uavs = [a for a in self.agents if isinstance(a, ir.UavAgent)]
         self.uav_list = len(self.uavs) >= 2
-        self.segments = segment_counts(mission)  # what the compiler gives, route included
+        # what the compiler gives, route included, through the IRIS regions the program makes
+        self.segments = segment_counts(with_paper_regions(mission))
         self.classes, self.fixed = _couplings(mission)
         self.groups = self.classes.groups()
         self.obstacles = {o.name: o for o in mission.obstacles}
@@ -1132,21 +1135,7 @@ class _Translator:
         obj = self.m.objective
         modality = {a.name: a.modality for a in self.agents}
         if obj is None:
-            terms = []
-            if self.uavs:
-                terms.append(
-                    ir.Term(measure=ir.Measure.SMOOTHNESS, agents=[a.name for a in self.uavs])
-                )
-            walkers = [a.name for a in self.agents if isinstance(a, ir.BipedAgent)]
-            if walkers:
-                terms.append(ir.Term(measure=ir.Measure.STEPS, agents=walkers))
-                terms.append(ir.Term(weight=0.1, measure=ir.Measure.LENGTH, agents=walkers))
-            hands = [
-                a.name for a in self.agents if isinstance(a, ir.FingersAgent | ir.GripperAgent)
-            ]
-            if hands:
-                terms.append(ir.Term(weight=-1.0, measure=ir.Measure.ROBUSTNESS, agents=hands))
-            obj = ir.Objective(sense="minimize", terms=terms)
+            obj = default_objective(self.m)
         sign = -1.0 if obj.sense == "maximize" else 1.0
         weights: dict[str, dict[str, float]] = {}
         for t in obj.terms:

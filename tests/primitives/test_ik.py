@@ -554,12 +554,20 @@ def test_the_iris_cover_alone_misses_the_shelf_passage():
 
 
 def test_the_shelf_mission_solves_and_verifies_at_the_defaults():
+    # a box world: the exact cover of its free space (`box_cover`) holds the passage at once
     sol = solve_mission(compile_text(SHELF), time_limit=60)
     assert sol.status.has_solution, sol.message
     assert sol.verified, sol.verdict.summary()
-    # the paper's region cover has no plan; the first refinement adds the witness's regions
+    assert sol.lowered.region_source == "cover" and not sol.refinement
+    # with the paper's IRIS cover (a region count given by hand, the default one) it has no
+    # plan; the first refinement adds the witness's regions
+    iris = SHELF.replace("satisfy", "discretize { regions 8 }\nsatisfy")
+    sol = solve_mission(compile_text(iris), time_limit=60)
+    assert sol.status.has_solution, sol.message
+    assert sol.verified, sol.verdict.summary()
+    assert sol.lowered.region_source == "iris"
     assert len(sol.refinement) == 2 and "arm" in sol.lowered.witnesses
-    assert "arm" not in lower(compile_text(SHELF)).witnesses  # the paper's MIP, the handbook's
+    assert "arm" not in lower(compile_text(iris)).witnesses  # the paper's MIP, the handbook's
 
 
 @pytest.mark.parametrize("body", WITNESSED, ids=[f"m{i}" for i in range(len(WITNESSED))])

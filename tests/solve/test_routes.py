@@ -4,6 +4,7 @@ hints that lead the solver to a first solution where its own search finds none."
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import pytest
 from m3pdsl.backends import Status
 from m3pdsl.backends.solve import solve
 from m3pdsl.compiler import compile_text, load_mission
-from m3pdsl.compiler.lower import default_segments, lower
+from m3pdsl.compiler.lower import ROUTE_SLACK, default_segments, lower
 from m3pdsl.compiler.route import spread
 from m3pdsl.geometry.regions import adjacency, regions_overlap
 from m3pdsl.pipeline import solve_mission
@@ -64,7 +65,7 @@ def test_a_route_meets_the_style_rows_of_the_mip(text):
     def regions_only(name: str) -> bool:
         return not set(model.constraint_block(name).A.indices.tolist()) & C
 
-    cols, vals = low.hints()[0]
+    cols, vals = low.hints()[0]  # the route itself (its corridors follow)
     combinatorial = model.restricted(regions_only).with_columns_fixed(cols, vals)
     assert solve(combinatorial, time_limit=30).status is Status.OPTIMAL
     # and the same route backwards turns the other way, or passes in the other order
@@ -83,7 +84,7 @@ def test_the_segment_count_fits_the_route():
     low = lower(mission)
     path = low.routes["drone"]
     assert len(path) > default_segments(mission.agents[0])
-    assert low.trajectories["drone"].segments == len(path)
+    assert low.trajectories["drone"].segments == math.ceil(ROUTE_SLACK * len(path))
     touch = adjacency(low.regions)
     assert all(touch[a, b] for a, b in itertools.pairwise(path))
     assert low.regions[path[0]].contains([-4.5, -3])
@@ -97,7 +98,7 @@ def test_the_segment_count_fits_the_route():
 def test_two_circles_in_a_row_solve_and_verify_from_the_route(backend, solver):
     sol = solve_mission(compile_text(TWO_CIRCLES), backend=backend, solver=solver, time_limit=8)
     assert sol.status is Status.FEASIBLE, sol.message
-    assert "hint 1 of 2" in sol.message
+    assert "hint 1 of 3" in sol.message
     assert sol.verified, sol.verdict.summary()
 
 

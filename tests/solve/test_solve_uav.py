@@ -145,7 +145,8 @@ def test_circle_counts_net_turns_in_every_direction(direction):
     """Crossings of four rays from the centre, counted net, force a whole turn: a plan that
     winds back, or starts its count on a corner where ring boxes overlap, cannot pass."""
     text = BOX + (
-        "agent d : uav { start (-2.5, -2.5) goal (2.5, 2.5) segments 11 "
+        # the box cover's shortest route for a whole turn and on to the goal visits 12 regions
+        "agent d : uav { start (-2.5, -2.5) goal (2.5, 2.5) segments 12 "
         f"circle box1 {direction} }}\nsatisfy\n"
     )
     sol = solve_mission(compile_text(text), time_limit=60)

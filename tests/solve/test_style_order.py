@@ -137,7 +137,7 @@ def test_the_route_meets_the_style_rows_and_backwards_does_not(name):
         return not set(model.constraint_block(block).A.indices.tolist()) & C
 
     rows = model.restricted(regions_only)
-    cols, vals = low.hints()[0]
+    cols, vals = low.hints()[0]  # the route itself (its corridors follow)
     assert solve(rows.with_columns_fixed(cols, vals), time_limit=20).status is Status.OPTIMAL
     path = low.routes["drone"]
     H = low.trajectories["drone"].H

@@ -145,7 +145,9 @@ def test_a_single_round_trip_in_process():
     """`roundtrip` itself (not through the worker pool): the record's fields."""
     r = roundtrip(_drawn(QUICK[2]).mission)  # a footstep mission, a pure MILP
     assert set(r) >= {"dsl_status", "python_status", "objective_rel_diff", "both_verified"}
-    assert r["match"] and r["objective_rel_diff"] == 0.0
+    # the same MIP on HiGHS both ways; the mission's goes to HiGHS as arrays (the direct
+    # backend), the program's through CVXPY: equal up to the last bits of a float
+    assert r["match"] and r["objective_rel_diff"] <= 1e-12
 
 
 def test_a_program_of_its_own_is_flat_where_affine_and_cvxpy_otherwise():
