@@ -648,9 +648,26 @@ def verify_result(result: dict, mission: ir.Mission) -> dict:
     `ok` is True only when every agent was mapped and every check passed, False when a check
     failed or an agent could not be mapped, None when there was nothing to verify.
     """
+    from m3pdsl.verify import verify_mission
+
+    plan, out = result_plan(result, mission)
+    if plan is None:
+        return out
+    verdict = verify_mission(mission, plan)
+    out["verdict"] = verdict.to_json()
+    out["ok"] = verdict.ok and not out["unmapped"]
+    if out["unmapped"]:
+        out["reason"] = "not mapped: " + "; ".join(f"{k}: {v}" for k, v in out["unmapped"].items())
+    return out
+
+
+def result_plan(result: dict, mission: ir.Mission):
+    """The plan a run's solutions give `mission`'s agents and free points (what
+    :func:`verify_result` verifies), and the mapping's report (`mapped`, `unmapped`, `reason`);
+    the plan is None when the run has no solution."""
     import numpy as np
 
-    from m3pdsl.verify import Plan, verify_mission
+    from m3pdsl.verify import Plan
 
     out: dict[str, Any] = {"ok": None, "mapped": {}, "unmapped": {}, "reason": None}
     solves = [s for s in result.get("solves", []) if s["source"] == "solve_problem"]
@@ -658,7 +675,7 @@ def verify_result(result: dict, mission: ir.Mission) -> dict:
         solves = result.get("solves", [])
     if not any(s["solution"] for s in solves):
         out["reason"] = "the program produced no solution to verify"
-        return out
+        return None, out
     records = _records(solves, mission.workspace.dim, np)
     plan = Plan()
     for modality, kinds in _RECORD_KINDS.items():
@@ -666,12 +683,7 @@ def verify_result(result: dict, mission: ir.Mission) -> dict:
         if agents:
             _assign(mission, agents, kinds, records, plan, out, np)
     plan.points = _solved_points(mission, solves, plan, out["mapped"], np)
-    verdict = verify_mission(mission, plan)
-    out["verdict"] = verdict.to_json()
-    out["ok"] = verdict.ok and not out["unmapped"]
-    if out["unmapped"]:
-        out["reason"] = "not mapped: " + "; ".join(f"{k}: {v}" for k, v in out["unmapped"].items())
-    return out
+    return plan, out
 
 
 # What a mission modality's solution looks like among the handbook's var_dicts.

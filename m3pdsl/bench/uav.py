@@ -24,10 +24,21 @@ the ranges above, which draw exactly the missions `benchmarks/uav.py` always dre
 makes a mission infeasible by design (planar only): four abutting boxes wall in the goal of
 `uav1` (no gap, so no path exists for any formulation), the other boxes and points kept outside
 the ring; the mission still passes the checker, which tests points, not connectivity.
+
+Two fixed sets beside the random draws (`benchmarks/uav.py --set`):
+
+* :func:`maze_mission`: a perfect maze of `cells x cells` unit cells (randomized depth-first
+  search over the cells, seeded), its inner walls thin boxes on the grid lines, collinear pieces
+  merged into one box; the workspace's own bounds are the outer wall. One UAV from the corner
+  cell to the opposite one, no instructions.
+* :func:`styled_missions`: one mission per kind of instruction the random draws rarely combine:
+  a double circle, a chain of three `then`, a three-pole slalom, four and six UAVs meeting at a
+  free point.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +78,7 @@ class GeneratedMission:
     shared_goal: bool
     attempts: int
     rejected: list[str] = field(default_factory=list)
+    set: str = "random"  # which mission set it belongs to (`mission_set`)
 
     @property
     def multi(self) -> bool:
@@ -75,6 +87,7 @@ class GeneratedMission:
     def meta(self) -> dict:
         return {
             "id": self.id,
+            "set": self.set,
             "dim": self.dim,
             "uavs": self.n_uavs,
             "obstacles": self.n_obstacles,
@@ -387,4 +400,312 @@ def generate_missions(count: int, seed: int = 0, count_3d: int = 0) -> list[Gene
     return out
 
 
-__all__ = ["GeneratedMission", "generate_mission", "generate_missions"]
+MAZE_CELL = 1.0
+MAZE_WALL = 0.1  # wall thickness: corridors are MAZE_CELL - MAZE_WALL wide
+
+
+def _maze_passages(cells: int, rng: np.random.Generator) -> set[frozenset]:
+    """The open cell-to-cell passages of a perfect maze (a spanning tree of the grid) found by
+    a randomized depth-first search from cell (0, 0)."""
+    seen = {(0, 0)}
+    stack = [(0, 0)]
+    open_: set[frozenset] = set()
+    while stack:
+        i, j = stack[-1]
+        nxt = [
+            (i + di, j + dj)
+            for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))
+            if 0 <= i + di < cells and 0 <= j + dj < cells and (i + di, j + dj) not in seen
+        ]
+        if not nxt:
+            stack.pop()
+            continue
+        c = nxt[int(rng.integers(len(nxt)))]
+        open_.add(frozenset({(i, j), c}))
+        seen.add(c)
+        stack.append(c)
+    return open_
+
+
+def _runs(flags: list[bool]) -> list[tuple[int, int]]:
+    """[start, end) of each run of True."""
+    out, start = [], None
+    for k, f in enumerate([*flags, False]):
+        if f and start is None:
+            start = k
+        elif not f and start is not None:
+            out.append((start, k))
+            start = None
+    return out
+
+
+def maze_walls(
+    cells: int, seed: int, cell: float = MAZE_CELL, wall: float = MAZE_WALL
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The inner walls of the maze of `cells x cells` cells of side `cell` in [0, cells * cell]^2
+    as boxes of thickness `wall` on the grid lines, one per run of collinear wall pieces.
+
+    The square where walls meet at a grid point belongs to one of them: to a horizontal wall
+    passing through, else to a vertical one passing through, else to a horizontal wall ending
+    there, else to a vertical one; its owner reaches over it, the others stop at its face (a
+    vertical wall crossed by a horizontal one is cut in two there). So no two boxes overlap and
+    no gap opens where walls meet. Boxes are clipped to the workspace: a wall that meets the
+    outer bound touches it."""
+    if cells < 2:
+        raise ValueError("a maze needs at least 2 x 2 cells")
+    rng = np.random.default_rng([seed, cells, 0x4D415A45])
+    open_ = _maze_passages(cells, rng)
+    size, h = cells * cell, wall / 2
+
+    def hwall(i: int, y: int) -> bool:  # the piece x in [i, i + 1] on the line y
+        return 0 <= i < cells and 0 < y < cells and frozenset({(i, y - 1), (i, y)}) not in open_
+
+    def vwall(x: int, j: int) -> bool:  # the piece y in [j, j + 1] on the line x
+        return 0 < x < cells and 0 <= j < cells and frozenset({(x - 1, j), (x, j)}) not in open_
+
+    def owner(x: int, y: int) -> str | None:
+        left, right, down, up = hwall(x - 1, y), hwall(x, y), vwall(x, y - 1), vwall(x, y)
+        if left and right:
+            return "h"
+        if down and up:
+            return "v"
+        if left or right:
+            return "h"
+        return "v" if down or up else None
+
+    def clip(lo, hi):
+        lo = np.clip(np.array(lo, float), 0.0, size)
+        hi = np.clip(np.array(hi, float), 0.0, size)
+        return np.array([_r(x) for x in lo]), np.array([_r(x) for x in hi])
+
+    out = []
+    for y in range(1, cells):
+        for a, b in _runs([hwall(i, y) for i in range(cells)]):
+            x0 = a * cell + (-h if owner(a, y) == "h" else h)
+            x1 = b * cell + (h if owner(b, y) == "h" else -h)
+            out.append(clip((x0, y * cell - h), (x1, y * cell + h)))
+    for x in range(1, cells):
+        pieces = [vwall(x, j) for j in range(cells)]
+        runs = []
+        for a, b in _runs(pieces):
+            cuts = [j for j in range(a + 1, b) if owner(x, j) == "h"]
+            runs += list(itertools.pairwise([a, *cuts, b]))
+        for a, b in runs:
+            y0 = a * cell + (-h if owner(x, a) == "v" else h)
+            y1 = b * cell + (h if owner(x, b) == "v" else -h)
+            out.append(clip((x * cell - h, y0), (x * cell + h, y1)))
+    return out
+
+
+def maze_mission(cells: int, seed: int) -> GeneratedMission:
+    """A `cells x cells` maze (see :func:`maze_walls`): one UAV from the centre of cell (0, 0)
+    to the centre of the opposite corner cell, no instructions, smoothness minimized."""
+    walls = maze_walls(cells, seed)
+    size = cells * MAZE_CELL
+    names = [f"w{k + 1}" for k in range(len(walls))]
+    c = MAZE_CELL / 2
+    mission = ir.Mission(
+        workspace=ir.Workspace(lower=[0.0, 0.0], upper=[size, size]),
+        obstacles=[
+            ir.Obstacle(name=n, shape=ir.Box(lower=lo.tolist(), upper=hi.tolist()))
+            for n, (lo, hi) in zip(names, walls, strict=True)
+        ],
+        agents=[ir.UavAgent(name="uav1", start=[c, c], goal=[_r(size - c), _r(size - c)])],
+        objective=ir.Objective(
+            sense="minimize", terms=[ir.Term(measure=ir.Measure.SMOOTHNESS, agents=["uav1"])]
+        ),
+    )
+    return _checked(f"maze{cells:02d}-s{seed}", mission, 2, 1, len(walls), 0, False)
+
+
+def _jit(rng: np.random.Generator, x: float, amount: float = 0.1) -> float:
+    return _r(x + rng.uniform(-amount, amount))
+
+
+def _square(rng, cx: float, cy: float, half: float) -> ir.Obstacle:
+    """A box of half-side `half` (jittered) around (cx, cy) (jittered), unnamed yet."""
+    cx, cy, hx, hy = _jit(rng, cx), _jit(rng, cy), _jit(rng, half, 0.05), _jit(rng, half, 0.05)
+    return ir.Box(lower=[_r(cx - hx), _r(cy - hy)], upper=[_r(cx + hx), _r(cy + hy)])
+
+
+def _pass(obstacle: str, side: str) -> ir.Style:
+    return ir.Style(kind="pass", obstacle=obstacle, side=ir.Side(side))
+
+
+def _styled_draw(kind: str, rng: np.random.Generator) -> tuple[ir.Mission, int]:
+    """One mission of the styled set; its number of styles."""
+    ws = ir.Workspace(lower=[-HALF, -HALF], upper=[HALF, HALF])
+    points: list[ir.SharedPoint] = []
+    if kind == "circle2":
+        obstacles = {"o": _square(rng, 0.0, 0.0, 0.35), "b": _square(rng, -1.9, 1.6, 0.3)}
+        agents = [
+            ir.UavAgent(
+                name="uav1",
+                start=[_jit(rng, -2.4), _jit(rng, -2.0)],
+                goal=[_jit(rng, 2.4), _jit(rng, 2.0)],
+                instructions=[
+                    ir.Instruction(sequence=[ir.Style(kind="circle", obstacle="o", times=2)])
+                ],
+            )
+        ]
+        n_styles = 1
+    elif kind == "then3":
+        # up past a's left, over b, down past c's right: a U-shaped route
+        obstacles = {
+            "a": _square(rng, -1.6, 0.0, 0.3),
+            "b": _square(rng, 0.0, 0.0, 0.3),
+            "c": _square(rng, 1.6, 0.0, 0.3),
+        }
+        seq = [_pass("a", "left"), _pass("b", "above"), _pass("c", "right")]
+        agents = [
+            ir.UavAgent(
+                name="uav1",
+                start=[_jit(rng, -2.3), _jit(rng, -2.3)],
+                goal=[_jit(rng, 2.3), _jit(rng, -2.3)],
+                instructions=[ir.Instruction(sequence=seq)],
+            )
+        ]
+        n_styles = 3
+    elif kind == "slalom3":
+        # three poles on the line from start to goal, passed above, below, above
+        obstacles = {f"p{k + 1}": _square(rng, x, 0.0, 0.15) for k, x in enumerate((-1.2, 0, 1.2))}
+        sides = ["above", "below", "above"]
+        agents = [
+            ir.UavAgent(
+                name="uav1",
+                start=[_jit(rng, -2.6), _jit(rng, 0.0, 0.05)],
+                goal=[_jit(rng, 2.6), _jit(rng, 0.0, 0.05)],
+                instructions=[
+                    ir.Instruction(sequence=[_pass(f"p{k + 1}", s)]) for k, s in enumerate(sides)
+                ],
+            )
+        ]
+        n_styles = 3
+    elif kind in ("meet4", "meet6"):
+        n = 4 if kind == "meet4" else 6
+        obstacles = {
+            "b1": _square(rng, -1.0, 1.0, 0.35),
+            "b2": _square(rng, 1.0, 1.0, 0.35),
+            "b3": _square(rng, -1.0, -1.0, 0.35),
+            "b4": _square(rng, 1.0, -1.0, 0.35),
+        }
+        # starts on a circle of radius 2.5 (within the workspace), evenly spread and turned
+        turn = rng.uniform(0, 2 * np.pi / n)
+        angles = turn + 2 * np.pi * np.arange(n) / n
+        starts = [[_r(2.5 * np.cos(t)), _r(2.5 * np.sin(t))] for t in angles]
+        starts = [[_r(np.clip(x, -2.7, 2.7)), _r(np.clip(y, -2.7, 2.7))] for x, y in starts]
+        agents = [
+            ir.UavAgent(name=f"uav{k + 1}", start=s, goal=ir.Ref(name="meet"))
+            for k, s in enumerate(starts)
+        ]
+        points = [ir.SharedPoint(name="meet")]
+        n_styles = 0
+    else:
+        raise ValueError(kind)
+    mission = ir.Mission(
+        workspace=ws,
+        obstacles=[ir.Obstacle(name=k, shape=v) for k, v in obstacles.items()],
+        agents=agents,
+        points=points,
+        objective=ir.Objective(
+            sense="minimize",
+            terms=[ir.Term(measure=ir.Measure.SMOOTHNESS, agents=[a.name]) for a in agents],
+        ),
+    )
+    return mission, n_styles
+
+
+STYLED = ("circle2", "then3", "slalom3", "meet4", "meet6")
+
+
+def styled_missions(seed: int) -> list[GeneratedMission]:
+    """The styled set of `seed`: `circle o times 2`; `pass left of a then pass above b then pass
+    right of c` (a U-shaped route); a slalom above, below and above three poles on the
+    start-goal line; four and six UAVs from a circle of starts to a free point `meet` among four
+    boxes. Positions and sizes jittered by the seed; a draw the checker rejects is drawn again."""
+    out = []
+    for k, kind in enumerate(STYLED):
+        rejected: list[str] = []
+        for attempt in range(MAX_ATTEMPTS):
+            rng = np.random.default_rng([seed, k, attempt, 0x5354])
+            mission, n_styles = _styled_draw(kind, rng)
+            try:
+                gm = _checked(
+                    f"{kind}-s{seed}",
+                    mission,
+                    2,
+                    len(mission.agents),
+                    len(mission.obstacles),
+                    n_styles,
+                    bool(mission.points),
+                )
+            except MissionError as err:
+                first = next((d for d in err.diagnostics if d.is_error), None)
+                rejected.append(f"{first.code}: {first.message}" if first else str(err))
+                continue
+            gm.attempts, gm.rejected = attempt + 1, rejected
+            out.append(gm)
+            break
+        else:
+            raise RuntimeError(f"styled mission {kind} of seed {seed}: " + "; ".join(rejected[-3:]))
+    return out
+
+
+def _checked(
+    id_: str, mission: ir.Mission, dim: int, n_uavs: int, n_obst: int, n_styles: int, shared: bool
+) -> GeneratedMission:
+    """A fixed mission, printed and parsed back (a MissionError if the checker rejects it)."""
+    text = mission_to_text(mission)
+    compile_text(text, f"<{id_}>")
+    return GeneratedMission(
+        id=id_,
+        dim=dim,
+        mission=mission,
+        text=text,
+        n_uavs=n_uavs,
+        n_obstacles=n_obst,
+        n_styles=n_styles,
+        shared_goal=shared,
+        attempts=1,
+    )
+
+
+SETS = ("random", "styled", "mazes")
+MAZE_SIZES = (5, 10, 15)
+
+
+def mission_set(name: str, count: int, seed: int = 0, count_3d: int = 0) -> list[GeneratedMission]:
+    """`count` missions of one set, or of each set for `"all"`: `random` the seeded draws of
+    :func:`generate_missions` (and `count_3d` 3D ones), `styled` the missions of
+    :func:`styled_missions` in turn (the five of `seed`, then of `seed + 1`, ...), `mazes` the
+    mazes of :data:`MAZE_SIZES` cells in turn (of `seed`, then of `seed + 1`, ...)."""
+    if name == "all":
+        return [m for s in SETS for m in mission_set(s, count, seed, count_3d)]
+    if name == "random":
+        out = generate_missions(count, seed, count_3d)
+    elif name == "styled":
+        out, k = [], 0
+        while len(out) < count:
+            out += styled_missions(seed + k)[: count - len(out)]
+            k += 1
+    elif name == "mazes":
+        n = len(MAZE_SIZES)
+        out = [maze_mission(MAZE_SIZES[i % n], seed + i // n) for i in range(count)]
+    else:
+        raise ValueError(f"unknown mission set {name!r}: use one of {', '.join(SETS)} or all")
+    for m in out:
+        m.set = name
+    return out
+
+
+__all__ = [
+    "MAZE_SIZES",
+    "SETS",
+    "GeneratedMission",
+    "generate_mission",
+    "generate_missions",
+    "maze_mission",
+    "maze_walls",
+    "mission_set",
+    "styled_missions",
+]
