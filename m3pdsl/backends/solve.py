@@ -212,7 +212,7 @@ def solve(
 
 HINT_SHARE = 0.5  # of the time left, the most one hint's search may take
 IMPROVE_RATIO = 1.0  # under "hint+full" with improve_time: the full search's time per hint time
-IMPROVE_FLOOR_S = 0.25  # ... and never less than this
+IMPROVE_FLOOR_S = 0.1  # ... and never less than this
 
 
 def _solve_hint_first(
