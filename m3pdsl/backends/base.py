@@ -39,6 +39,23 @@ class Outcome(enum.Enum):
     ERROR = "error"
 
 
+# HiGHS's model status (`HighsModelStatus` names) as an outcome, for every layer that calls it
+HIGHS_STATUS = {
+    "kOptimal": Outcome.OPTIMAL,
+    "kModelEmpty": Outcome.OPTIMAL,
+    "kInfeasible": Outcome.INFEASIBLE,
+    "kUnbounded": Outcome.UNBOUNDED,
+    "kUnboundedOrInfeasible": Outcome.INFEASIBLE_OR_UNBOUNDED,
+    "kTimeLimit": Outcome.TIME_LIMIT,
+    "kIterationLimit": Outcome.OTHER_LIMIT,
+    "kSolutionLimit": Outcome.OTHER_LIMIT,
+    "kObjectiveBound": Outcome.OTHER_LIMIT,
+    "kObjectiveTarget": Outcome.OTHER_LIMIT,
+    "kInterrupt": Outcome.OTHER_LIMIT,
+    "kMemoryLimit": Outcome.OTHER_LIMIT,
+}
+
+
 @dataclass(frozen=True)
 class SolveOptions:
     """Solver settings every backend understands; None means the solver's default."""

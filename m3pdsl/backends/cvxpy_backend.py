@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from m3pdsl.backends.base import (
+    HIGHS_STATUS,
     SCIP_SAFE_PARAMS,
     Backend,
     Outcome,
@@ -40,21 +41,6 @@ Inspect = Callable[[Any, bool], tuple[str, Outcome | None, float | None, float |
 def _caps(solver: str, layer: str, module: str, **kw: Any) -> SolverCapabilities:
     return SolverCapabilities("cvxpy", solver, layer, module, **kw)
 
-
-_HIGHS_STATUS = {
-    "kOptimal": Outcome.OPTIMAL,
-    "kModelEmpty": Outcome.OPTIMAL,
-    "kInfeasible": Outcome.INFEASIBLE,
-    "kUnbounded": Outcome.UNBOUNDED,
-    "kUnboundedOrInfeasible": Outcome.INFEASIBLE_OR_UNBOUNDED,
-    "kTimeLimit": Outcome.TIME_LIMIT,
-    "kIterationLimit": Outcome.OTHER_LIMIT,
-    "kSolutionLimit": Outcome.OTHER_LIMIT,
-    "kObjectiveBound": Outcome.OTHER_LIMIT,
-    "kObjectiveTarget": Outcome.OTHER_LIMIT,
-    "kInterrupt": Outcome.OTHER_LIMIT,
-    "kMemoryLimit": Outcome.OTHER_LIMIT,
-}
 
 _SCIP_STATUS = {
     "optimal": Outcome.OPTIMAL,
@@ -130,7 +116,7 @@ def _inspect_highs(
     info = raw.get("info")
     obj = _finite(getattr(info, "objective_function_value", None))
     bound = _finite(getattr(info, "mip_dual_bound", None)) if is_mip else None
-    return status, _HIGHS_STATUS.get(status, Outcome.ERROR), obj, bound
+    return status, HIGHS_STATUS.get(status, Outcome.ERROR), obj, bound
 
 
 def _inspect_scip(raw: Any, is_mip: bool) -> tuple[str, Outcome | None, float | None, float | None]:

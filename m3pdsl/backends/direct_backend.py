@@ -23,7 +23,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from m3pdsl.backends.base import Backend, Outcome, RawSolve, SolveOptions
+from m3pdsl.backends.base import HIGHS_STATUS, Backend, Outcome, RawSolve, SolveOptions
 from m3pdsl.backends.capabilities import Availability, AvailabilityReport, SolverCapabilities
 from m3pdsl.model import FlatModel
 from m3pdsl.model.flat import ModelArrays, Sense
@@ -53,20 +53,6 @@ _KNOWN = (
     ),
 )
 
-_HIGHS_STATUS = {
-    "kOptimal": Outcome.OPTIMAL,
-    "kModelEmpty": Outcome.OPTIMAL,
-    "kInfeasible": Outcome.INFEASIBLE,
-    "kUnbounded": Outcome.UNBOUNDED,
-    "kUnboundedOrInfeasible": Outcome.INFEASIBLE_OR_UNBOUNDED,
-    "kTimeLimit": Outcome.TIME_LIMIT,
-    "kIterationLimit": Outcome.OTHER_LIMIT,
-    "kSolutionLimit": Outcome.OTHER_LIMIT,
-    "kObjectiveBound": Outcome.OTHER_LIMIT,
-    "kObjectiveTarget": Outcome.OTHER_LIMIT,
-    "kInterrupt": Outcome.OTHER_LIMIT,
-    "kMemoryLimit": Outcome.OTHER_LIMIT,
-}
 
 _CLARABEL_STATUS = {
     "Solved": Outcome.OPTIMAL,
@@ -207,7 +193,7 @@ class DirectBackend(Backend):
         solve_time = time.perf_counter() - t0
         status = h.modelStatusToString(h.getModelStatus())
         key = str(h.getModelStatus()).rsplit(".", 1)[-1]
-        outcome = _HIGHS_STATUS.get(key, Outcome.ERROR)
+        outcome = HIGHS_STATUS.get(key, Outcome.ERROR)
         info = h.getInfo()
         x = None
         if int(info.primal_solution_status) == 2:  # kSolutionStatusFeasible

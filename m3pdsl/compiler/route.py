@@ -160,6 +160,15 @@ class _Search:
                 return False
         return True
 
+    def successors(self, key):
+        """The states one allowed move from `key` = (region, progress) leads to, with each
+        move's region."""
+        r, progress = key
+        for s in self.neighbours[r]:
+            nxt = self.move(progress, r, s)
+            if nxt is not None:
+                yield s, (s, nxt)
+
     def move(self, progress, r: int, s: int):
         out = []
         for (phase, states), seq in zip(progress, self.instructions, strict=True):
@@ -281,11 +290,7 @@ def shortest_route(
             last = 0.0 if geometry.goal is None else float(np.linalg.norm(geometry.goal - here))
             heapq.heappush(heap, (d + last, tie, (_DONE, key)))
             tie += 1
-        for s in search.neighbours[r]:
-            nxt = search.move(progress, r, s)
-            if nxt is None:
-                continue
-            k2 = (s, nxt)
+        for s, k2 in search.successors(key):
             if k2 in settled:
                 continue
             portal = geometry.portal(r, s)
@@ -315,11 +320,7 @@ def _fewest_regions(touch, starts, goals, instructions) -> list[int] | None:
         r, progress = key
         if r in search.goal_set and search.finished(progress):
             return _walk_back(parent, key)
-        for s in search.neighbours[r]:
-            nxt = search.move(progress, r, s)
-            if nxt is None:
-                continue
-            k2 = (s, nxt)
+        for _, k2 in search.successors(key):
             if k2 in parent:
                 continue
             parent[k2] = key
@@ -359,12 +360,9 @@ def product_graph(
         key = queue.popleft()
         if len(states) > max_states:
             return None
-        r, progress = key
         i = index[key]
-        for s in search.neighbours[r]:
-            nxt = search.move(progress, r, s)
-            if nxt is not None:
-                edges.append((i, add((s, nxt))))
+        for _, k2 in search.successors(key):
+            edges.append((i, add(k2)))
     targets = [
         i
         for i, (r, progress) in enumerate(states)
