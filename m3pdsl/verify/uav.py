@@ -88,6 +88,22 @@ def _depth(shape: shapes.ConvexShape, p: np.ndarray) -> np.ndarray:
     return (shape.b[None, :] - p @ shape.A.T).min(axis=1)
 
 
+def _deepest(obstacles: list[shapes.ConvexShape], pts: np.ndarray, chunk: int = 4096):
+    """`_depth(shape, pts).max()` for every shape at once: the points against all their rows
+    in chunks, each shape's rows reduced together."""
+    if not obstacles:
+        return np.zeros(0)
+    A = np.vstack([o.A for o in obstacles])
+    b = np.concatenate([o.b for o in obstacles])
+    starts = np.r_[0, np.cumsum([o.A.shape[0] for o in obstacles])[:-1]]
+    best = np.full(len(obstacles), -np.inf)
+    for k in range(0, len(pts), chunk):
+        slack = b[None, :] - pts[k : k + chunk] @ A.T  # (points, rows)
+        depth = np.minimum.reduceat(slack, starts, axis=1)  # (points, obstacles)
+        best = np.maximum(best, depth.max(axis=0))
+    return best
+
+
 def _shape(o: ir.Obstacle) -> shapes.ConvexShape:
     if isinstance(o.shape, ir.Box):
         return shapes.box(o.shape.lower, o.shape.upper)
@@ -292,12 +308,19 @@ def _workspace(name, pts, ws: ir.Workspace, n, s, tol) -> Check:
 
 
 def _collisions(name, pts, obstacles, n, s, tol) -> list[Check]:
-    p0, p1 = pts[:-1], pts[1:]
+    p0_all, p1_all = pts[:-1], pts[1:]
+    seg_lo, seg_hi = np.minimum(p0_all, p1_all), np.maximum(p0_all, p1_all)
+    deepest = _deepest(list(obstacles.values()), pts)
     out = []
-    for oname, shape in obstacles.items():
+    for o_i, (oname, shape) in enumerate(obstacles.items()):
+        # broad phase: only the pieces whose bounding box meets the obstacle's can enter it
+        olo, ohi = shape.bounds()
+        pad = abs(tol) * np.sqrt(pts.shape[1]) + 1e-12
+        near = np.flatnonzero(np.all(seg_hi >= olo - pad, 1) & np.all(seg_lo <= ohi + pad, 1))
+        p0, p1 = p0_all[near], p1_all[near]
         t_in, t_out, hit = _clip(p0, p1, shape.A, shape.b - tol)
         if not hit.any():
-            gap = float(-_depth(shape, pts).max())
+            gap = float(-deepest[o_i])
             out.append(Check("collision", True, f"clear of `{oname}`", name, gap))
             continue
         k = int(np.flatnonzero(hit)[0])
@@ -307,11 +330,13 @@ def _collisions(name, pts, obstacles, n, s, tol) -> list[Check]:
         cand = np.vstack([pts, mids])
         depths = _depth(shape, cand)
         w = int(np.argmax(depths))
+        piece = int(near[k])  # the index of the entering piece along the whole polyline
         out.append(
             Check(
                 "collision",
                 False,
-                f"enters obstacle `{oname}` in {_where((k + t_in[k]) / s, n)} at {_fmt(entry)}; "
+                f"enters obstacle `{oname}` in {_where((piece + t_in[k]) / s, n)} at "
+                f"{_fmt(entry)}; "
                 f"penetration depth {depths[w]:.6g} at the worst sample {_fmt(cand[w])}",
                 name,
                 float(depths[w]),
