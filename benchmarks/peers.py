@@ -429,25 +429,7 @@ class GridScene(planners.Scene):
         lo = [min(u, v) for u, v in zip(p, q, strict=True)]
         hi = [max(u, v) for u, v in zip(p, q, strict=True)]
         step = [q[k] - p[k] for k in range(d)]
-        for i in self._near(lo, hi):
-            t_in, t_out, hit = 0.0, 1.0, True
-            for a, b in self.shapes[i]:
-                num = b - sum(a[k] * p[k] for k in range(d))
-                den = sum(a[k] * step[k] for k in range(d))
-                if den == 0.0:
-                    if num < 0.0:
-                        hit = False
-                        break
-                elif den > 0.0:
-                    t_out = min(t_out, num / den)
-                else:
-                    t_in = max(t_in, num / den)
-                if t_in > t_out:
-                    hit = False
-                    break
-            if hit:
-                return False
-        return True
+        return not any(planners.edge_hits(self.shapes[i], p, step, d) for i in self._near(lo, hi))
 
 
 def plan_first(

@@ -284,25 +284,28 @@ class Scene:
     def segment_ok(self, p, q) -> bool:
         """The verifier's clip: the edge p-q misses every obstacle shrunk by TOL."""
         d = [q[k] - p[k] for k in range(self.dim)]
-        for rows in self.shapes:
-            t_in, t_out, hit = 0.0, 1.0, True
-            for a, b in rows:
-                num = b - sum(a[k] * p[k] for k in range(self.dim))
-                den = sum(a[k] * d[k] for k in range(self.dim))
-                if den == 0.0:
-                    if num < 0.0:
-                        hit = False
-                        break
-                elif den > 0.0:
-                    t_out = min(t_out, num / den)
-                else:
-                    t_in = max(t_in, num / den)
-                if t_in > t_out:
-                    hit = False
-                    break
-            if hit:
+        return not any(edge_hits(rows, p, d, self.dim) for rows in self.shapes)
+
+
+def edge_hits(rows, p, step, d: int) -> bool:
+    """Whether the edge from `p` along `step` (t in [0, 1]) meets `{x : a x <= b}` for the
+    rows `(a, b)`: the verifier's clip, one edge at a time in plain floats (OMPL calls it per
+    motion, where numpy's overhead dominates); `d` coordinates of `p` (an OMPL state has no
+    length)."""
+    t_in, t_out = 0.0, 1.0
+    for a, b in rows:
+        num = b - sum(a[k] * p[k] for k in range(d))
+        den = sum(a[k] * step[k] for k in range(d))
+        if den == 0.0:
+            if num < 0.0:
                 return False
-        return True
+        elif den > 0.0:
+            t_out = min(t_out, num / den)
+        else:
+            t_in = max(t_in, num / den)
+        if t_in > t_out:
+            return False
+    return True
 
 
 # --------------------------------------------------------------------------------------------
