@@ -58,6 +58,35 @@ def test_plain_cvxpy_program_returns_its_solution():
 
 
 @pytest.mark.parametrize("mode", MODES)
+def test_a_plain_solve_of_a_milp_picks_no_unlicensed_solver(mode):
+    # drake brings MOSEK, unlicensed, and CVXPY tries commercial solvers first by default
+    r = _run(
+        """
+        import cvxpy as cp
+        x = cp.Variable(3, integer=True, name="x")
+        y = cp.Variable(name="y")
+        prob = cp.Problem(cp.Minimize(cp.sum(x) + y), [x >= 0.5, x <= 4, y >= 1.5, x[0] + y >= 4])
+        prob.solve()
+        print(prob.solver_stats.solver_name)
+        q = cp.Problem(cp.Minimize(cp.sum_squares(x - 1.7) + y), [y >= 0, x >= 0])
+        q.solve()  # an MIQP
+        print(q.solver_stats.solver_name)
+        """,
+        isolation=mode,
+        time_limit=30,
+    )
+    assert r["status"] == "ok", r
+    milp = r["solves"][0]
+    assert milp["status"] == "optimal"
+    assert milp["cost"] == pytest.approx(6.0, abs=1e-6)  # x1 = x2 = 1, x0 + y = 4
+    x, y = np.asarray(milp["solution"]["x"]), milp["solution"]["y"]
+    assert np.allclose(x[1:], [1, 1]) and x[0] + y == pytest.approx(4.0, abs=1e-6)
+    assert r["solves"][1]["status"] == "optimal"
+    assert np.allclose(r["solves"][1]["solution"]["x"], [2, 2, 2])
+    assert r["stdout"].split() == ["HIGHS", "SCIP"]
+
+
+@pytest.mark.parametrize("mode", MODES)
 def test_infinite_loop_is_killed_at_the_time_limit(mode):
     t0 = time.monotonic()
     r = _run("while True:\n    pass\n", time_limit=1.0, isolation=mode)
@@ -88,12 +117,13 @@ def test_spawned_and_forked_processes_do_not_outlive_the_limit(mode):
     marker = f"{uuid.uuid4().int % 10**6}.{os.getpid()}"
     r = _run(
         f"""
-        import os, subprocess, time
-        subprocess.Popen(["sleep", "1{marker}"])
+        import os, subprocess, sys, time
+        sleeper = [sys.executable, "-c", "import time; time.sleep(1000)"]
+        subprocess.Popen(sleeper + ["1{marker}"])
         if os.fork() == 0:
             os.setsid()  # leaves the process group: the subreaper still holds it
             if os.fork() == 0:
-                os.execvp("sleep", ["sleep", "2{marker}"])
+                os.execv(sys.executable, sleeper + ["2{marker}"])
             os._exit(0)
         time.sleep(0.3)
         print("spawned", flush=True)
@@ -113,7 +143,8 @@ def test_spawned_and_forked_processes_do_not_outlive_the_limit(mode):
 def test_a_background_child_is_killed_when_the_program_ends(mode):
     marker = f"{uuid.uuid4().int % 10**6}.{os.getpid()}"
     r = _run(
-        f"import subprocess\nsubprocess.Popen(['sleep', '3{marker}'])\n",
+        "import subprocess, sys\n"
+        f"subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(1000)', '3{marker}'])\n",
         isolation=mode,
     )
     assert r["status"] == "ok"
@@ -145,15 +176,27 @@ def test_bwrap_confines_child_processes_writes_too():
     if "bwrap" not in MODES:
         pytest.skip("bubblewrap is not available here")
     tag = uuid.uuid4().hex[:8]
+    # a child interpreter has no guard: only the sandbox's walls stop its writes
+    child = (
+        "import sys\n"
+        "for p in sys.argv[1:]:\n"
+        "    try:\n"
+        "        open(p, 'w').write('x')\n"
+        "        print('wrote', p)\n"
+        "    except OSError as err:\n"
+        "        print('refused', p, type(err).__name__)\n"
+    )
     r = _run(
         f"""
-        import subprocess
-        subprocess.run(["sh", "-c", "echo x > /tmp/outside_{tag}; echo y > /work/outside_{tag}"])
+        import subprocess, sys
+        argv = [sys.executable, "-c", {child!r}, "/tmp/outside_{tag}", "/work/outside_{tag}"]
+        subprocess.run(argv)
         """,
         isolation="bwrap",
     )
-    assert r["status"] == "ok"
-    assert not Path(f"/tmp/outside_{tag}").exists()
+    assert r["status"] == "ok", r
+    assert f"refused /work/outside_{tag}" in r["stdout"]
+    assert not Path(f"/tmp/outside_{tag}").exists()  # its /tmp is its own
     assert not Path(f"/work/outside_{tag}").exists()
 
 
@@ -187,6 +230,33 @@ def test_network_attempts_fail(mode):
                 server.accept()
     finally:
         server.close()
+
+
+def test_without_bubblewrap_the_default_refuses_and_rlimits_says_it_is_weaker(
+    tmp_path, monkeypatch, capsys
+):
+    from m3pdsl.sandbox import IsolationUnavailable, isolation
+
+    prog = tmp_path / "prog.py"
+    prog.write_text("print(6 * 7)\n")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no bwrap to be found, as on a machine without it
+    isolation.bwrap_available.cache_clear()
+    try:
+        with pytest.raises(IsolationUnavailable, match="rlimits"):
+            run_program("print(1)\n")
+        with pytest.raises(IsolationUnavailable):
+            run_program("print(1)\n", isolation="auto")  # no silent fallback any more
+        assert main(["run-python", str(prog)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "bubblewrap" in err and "rlimits" in err
+        assert main(["run-python", str(prog), "--isolation", "rlimits"]) == 0
+        out = capsys.readouterr().out
+        assert "weaker guarantees" in out
+        r = run_program(str(prog), isolation="rlimits")
+        assert r["status"] == "ok" and r["stdout"] == "42\n"
+        assert r["isolation"] == "rlimits" and "weaker" in r["guarantees"]
+    finally:
+        isolation.bwrap_available.cache_clear()
 
 
 def test_syntax_error_reports_the_line():
