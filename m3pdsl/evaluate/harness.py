@@ -89,12 +89,15 @@ def evaluate(
     system: str | None = None,
     pool: KillablePool | None = None,
     scores: dict[Key, dict] | None = None,
+    memory: int | None = None,
 ) -> EvalResult:
     """Generate and score an answer for each sample (the first `limit`). `time_limit` is the
-    solver's, `timeout` (default `2 * time_limit + 30`) the wall-clock limit of one scoring.
-    Pass a `pool` to keep its workers warm across runs (it is left open; `workers` is then
-    its size). `scores` maps (sample id, answer text) to a score already made with the same
-    format and limits: such an answer is not scored again, and every new score is added."""
+    solver's, `timeout` (default `2 * time_limit + 30`) the wall-clock limit of one scoring,
+    `memory` the address space of a scoring worker in bytes (`KillablePool`; None: its default).
+    Pass a `pool` to keep its workers warm across runs (it is left open; `workers` and
+    `memory` are then its own). `scores` maps (sample id, answer text) to a score already made
+    with the same format and limits: such an answer is not scored again, and every new score is
+    added."""
     if generator.grammar and fmt != "dsl":
         raise ValueError("the answer grammar constrains missions: use fmt='dsl' with it")
     todo = list(samples if limit is None else samples[:limit])
@@ -107,7 +110,7 @@ def evaluate(
     gen_s = 0.0
     own_pool = pool is None and bool(todo)
     if own_pool:
-        pool = KillablePool(workers, scoring_limit)
+        pool = KillablePool(workers, scoring_limit, memory)
     scorer = ThreadPoolExecutor(1, thread_name_prefix="m3p-score")
     pending: list[tuple[Future, list[Key], list[Key], list[Answer]]] = []
     known = scores if scores is not None else {}
@@ -189,6 +192,7 @@ def evaluate(
         "workers": workers,
         "time_limit": time_limit,
         "timeout": scoring_limit,
+        "worker_memory": None if pool is None else pool.memory,
         "batch_size": size,
         "shots": len(examples),
         "environment": environment,
@@ -207,6 +211,7 @@ def evaluate_runs(
     time_limit: float = 30.0,
     timeout: float | None = None,
     pool: KillablePool | None = None,
+    memory: int | None = None,
     **kw: Any,
 ) -> dict[str, Any]:
     """The paper's protocol: one evaluation per sampling seed (the generator's `seed`), reported
@@ -222,7 +227,7 @@ def evaluate_runs(
         raise ValueError("greedy decoding gives the same answers every run: sample to repeat runs")
     scoring_limit = timeout if timeout is not None else 2 * time_limit + 30
     own_pool = pool is None
-    pool = pool or KillablePool(workers, scoring_limit)
+    pool = pool or KillablePool(workers, scoring_limit, memory)
     runs: list[EvalResult] = []
     scores: dict[Key, dict] = {}  # a sampled answer often repeats across runs: scored once
     first_seed = generator.seed

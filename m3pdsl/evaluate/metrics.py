@@ -140,7 +140,9 @@ def compute_metrics(records: list[dict]) -> dict[str, Any]:
             "grammar_ignored": len(ignored),
             "grammar_ignored_ids": ignored[:50],
             "scoring_stopped": sum(
-                1 for r in records if str(r.get("error") or "").startswith(("timeout", "crashed"))
+                1
+                for r in records
+                if str(r.get("error") or "").startswith(("timeout", "memory", "crashed"))
             ),
         },
     }

@@ -16,6 +16,17 @@ llguidance's message (an unknown special token included). The legacy `guided_gra
 ignored, as current vLLM ignores it; `honour_grammar=False` (`--ignore-grammar`) ignores
 `structured_outputs` too, standing in for a server without structured outputs.
 
+Limits (every request outside them is answered 4xx with a JSON error naming the limit, and the
+server goes on): a body needs a `Content-Length` (411 without one, 400 when it is not a
+non-negative integer), of at most `MAX_BODY_BYTES` (413; a refused body is never read, and the
+connection is closed); the body is JSON without NaN or Infinity, nested at most as deep as the
+parser allows (400, not a dropped connection); the prompt at most `max_prompt_tokens` tokens
+(400 naming the limit, checked before any generation: a long prompt does not hold the model);
+`max_tokens` an integer in 1..`max_tokens_cap`; `temperature` a finite number in 0..2;
+`top_p` in (0, 1]; `seed` an integer in the int64 range; a message's content a string or a
+list of `{"type": "text", "text": <string>}` parts. A client that sends nothing for
+`read_timeout` seconds (headers or body) is dropped.
+
 Requests are served one at a time (one model, CPU). Run it with
 `python -m m3pdsl.evaluate.server --model DIR --port 8000`.
 """
@@ -23,8 +34,11 @@ Requests are served one at a time (one model, CPU). Run it with
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import os
+import socket
 import sys
 import threading
 import time
@@ -37,6 +51,13 @@ from typing import Any
 from m3pdsl.evaluate.generators import GeneratorError, LocalModel
 
 DEFAULT_MAX_TOKENS = 2048
+MAX_TOKENS_CAP = 8192  # the most `max_tokens` a request may ask for
+MAX_PROMPT_TOKENS = 8192  # the longest prompt served (and never past the model's positions)
+MAX_BODY_BYTES = 1 << 20  # the largest request body read
+READ_TIMEOUT_S = 30.0  # a client silent this long while sending its request is dropped
+MAX_TEMPERATURE = 2.0
+SEED_RANGE = (-(2**63), 2**63 - 1)  # what torch's manual_seed takes, as OpenAI's int64
+ROLES = ("system", "user", "assistant", "developer", "tool", "function")
 
 
 class RequestError(Exception):
@@ -46,17 +67,69 @@ class RequestError(Exception):
         self.message = message
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def parse_body(raw: bytes) -> Any:
+    """The request's JSON; RequestError 400 when it is not JSON (NaN and Infinity are not),
+    or is nested deeper than the parser goes."""
+    try:
+        return json.loads(raw.decode("utf-8") if raw else "null", parse_constant=_no_constant)
+    except RecursionError:
+        raise RequestError(400, "the request body is nested too deeply") from None
+    except UnicodeDecodeError:
+        raise RequestError(400, "the request body is not UTF-8") from None
+    except ValueError as err:
+        raise RequestError(400, f"the request body is not JSON: {err}"[:300]) from None
+
+
 def _content(msg: Any) -> dict[str, str]:
     if not isinstance(msg, dict) or "role" not in msg:
         raise RequestError(400, "each message needs a role and a content")
+    role = msg["role"]
+    if role not in ROLES:
+        raise RequestError(400, f"a message's role must be one of {', '.join(ROLES)}")
     content = msg.get("content")
     if isinstance(content, list):  # [{"type": "text", "text": ...}, ...]
-        content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
+        parts = []
+        for p in content:
+            if not isinstance(p, dict) or p.get("type", "text") != "text":
+                raise RequestError(400, 'a content part must be {"type": "text", "text": ...}')
+            text = p.get("text", "")
+            if not isinstance(text, str):
+                raise RequestError(400, "a text part's text must be a string")
+            parts.append(text)
+        content = "".join(parts)
     if content is None:
         content = ""
     if not isinstance(content, str):
         raise RequestError(400, "a message's content must be text")
-    return {"role": str(msg["role"]), "content": content}
+    return {"role": role, "content": content}
+
+
+def _number(body: dict, key: str, default: float, lo: float, hi: float, lo_open=False) -> float:
+    v = body.get(key)
+    if v is None:
+        return default
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise RequestError(400, f"{key} must be a number")
+    v = float(v)
+    low_ok = v > lo if lo_open else v >= lo
+    if not (math.isfinite(v) and low_ok and v <= hi):
+        span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise RequestError(400, f"{key} must be a finite number in {span}, got {v}")
+    return v
+
+
+def _integer(v: Any, key: str, lo: int, hi: int) -> int:
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise RequestError(400, f"{key} must be an integer")
+    if not lo <= v <= hi:
+        raise RequestError(400, f"{key} must be in {lo}..{hi}, got {v}")
+    return v
 
 
 class ChatApp:
@@ -69,11 +142,20 @@ class ChatApp:
         *,
         honour_grammar: bool = True,
         api_key: str | None = None,
+        max_prompt_tokens: int = MAX_PROMPT_TOKENS,
+        max_tokens_cap: int = MAX_TOKENS_CAP,
     ) -> None:
+        if max_prompt_tokens < 1 or max_tokens_cap < 1:
+            raise ValueError("max_prompt_tokens and max_tokens_cap must be positive")
         self.lm = model if isinstance(model, LocalModel) else LocalModel(model)
         self.name = name or Path(self.lm.path).name
         self.honour_grammar = honour_grammar
         self.api_key = api_key
+        positions = getattr(getattr(self.lm.model, "config", None), "max_position_embeddings", None)
+        if isinstance(positions, int) and positions > 1:
+            max_prompt_tokens = min(max_prompt_tokens, positions - 1)
+        self.max_prompt_tokens = max_prompt_tokens
+        self.max_tokens_cap = max_tokens_cap
         self.lock = threading.Lock()
         self.created = int(time.time())
 
@@ -109,31 +191,35 @@ class ChatApp:
         model = body.get("model")
         if model not in (None, self.name):
             raise RequestError(404, f"The model `{model}` does not exist (serving `{self.name}`).")
-        if (body.get("n") or 1) != 1:
+        n = body.get("n")
+        if n is not None and (isinstance(n, bool) or n != 1):
             raise RequestError(400, "only n=1 is supported")
         msgs = body.get("messages")
         if not isinstance(msgs, list) or not msgs:
             raise RequestError(400, "messages must be a non-empty list")
         messages = [_content(m) for m in msgs]
-        max_tokens = body.get("max_completion_tokens") or body.get("max_tokens")
-        max_tokens = DEFAULT_MAX_TOKENS if max_tokens is None else max_tokens
-        temperature = body.get("temperature")
-        temperature = 1.0 if temperature is None else temperature
-        top_p = body.get("top_p")
-        top_p = 1.0 if top_p is None else top_p
+        key = "max_completion_tokens" if body.get("max_completion_tokens") is not None else None
+        key = key or "max_tokens"
+        max_tokens = body.get(key)
+        max_tokens = (
+            DEFAULT_MAX_TOKENS
+            if max_tokens is None
+            else _integer(max_tokens, key, 1, self.max_tokens_cap)
+        )
+        max_tokens = min(max_tokens, self.max_tokens_cap)
+        temperature = _number(body, "temperature", 1.0, 0.0, MAX_TEMPERATURE)
+        top_p = _number(body, "top_p", 1.0, 0.0, 1.0, lo_open=True)
         seed = body.get("seed")
-        try:
-            max_tokens, temperature, top_p = int(max_tokens), float(temperature), float(top_p)
-            seed = None if seed is None else int(seed)
-        except (TypeError, ValueError):
-            raise RequestError(
-                400, "max_tokens, temperature, top_p, seed must be numbers"
-            ) from None
-        if max_tokens < 1 or temperature < 0 or not 0 < top_p <= 1:
-            raise RequestError(400, "need max_tokens >= 1, temperature >= 0, 0 < top_p <= 1")
+        seed = None if seed is None else _integer(seed, "seed", *SEED_RANGE)
         grammar = self._grammar(body)
         with self.lock:
             prompt, table = self.lm.prompt_ids(messages)
+            if len(prompt) > self.max_prompt_tokens:
+                raise RequestError(
+                    400,
+                    f"the prompt is {len(prompt)} tokens, more than the {self.max_prompt_tokens} "
+                    "this server takes (max_prompt_tokens)",
+                )
             if grammar is not None and self.lm.placeholders:
                 raise RequestError(
                     400, "this model writes number placeholders, which the grammar does not allow"
@@ -176,22 +262,72 @@ class _Handler(BaseHTTPRequestHandler):
     server_version = "m3pdsl-eval"
     app: ChatApp  # set on the subclass made per server
     quiet = True
+    timeout = READ_TIMEOUT_S  # on the socket: a silent client does not hold its thread
+    max_body = MAX_BODY_BYTES
 
     def log_message(self, format: str, *args: Any) -> None:
         if not self.quiet:
             super().log_message(format, *args)
 
-    def _send(self, status: int, obj: dict) -> None:
+    def _send(self, status: int, obj: dict, close: bool = False) -> None:
         data = json.dumps(obj).encode()
         self.send_response(status)
         self.send_header("Content-Type", "application/json")
         self.send_header("Content-Length", str(len(data)))
+        if close:
+            self.send_header("Connection", "close")
+            self.close_connection = True
         self.end_headers()
         self.wfile.write(data)
 
-    def _error(self, status: int, message: str) -> None:
+    def _error(self, status: int, message: str, close: bool = False) -> None:
         kind = "invalid_request_error" if status < 500 else "server_error"
-        self._send(status, {"error": {"message": message, "type": kind, "code": status}})
+        self._send(status, {"error": {"message": message, "type": kind, "code": status}}, close)
+
+    def _body(self) -> bytes:
+        """The request body, read only when its declared length is within the limit."""
+        if self.headers.get("Transfer-Encoding"):
+            raise RequestError(411, "send the body with a Content-Length, not Transfer-Encoding")
+        length = self.headers.get("Content-Length")
+        if length is None:
+            raise RequestError(411, "a request body needs a Content-Length header")
+        length = length.strip()
+        if not length.isdigit() or len(length) > 20:
+            raise RequestError(400, "Content-Length must be a non-negative integer")
+        n = int(length)
+        if n > self.max_body:
+            raise RequestError(
+                413,
+                f"the request body is {n} bytes, more than the {self.max_body} this server reads",
+            )
+        # the whole body within `timeout` seconds, not one byte per `timeout` seconds
+        deadline = time.monotonic() + self.timeout
+        chunks, got = [], 0
+        try:
+            while got < n:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                self.connection.settimeout(left)
+                chunk = self.rfile.read1(min(1 << 16, n - got))
+                if not chunk:
+                    raise RequestError(400, f"the request body ended after {got} of {n} bytes")
+                chunks.append(chunk)
+                got += len(chunk)
+        finally:
+            self.connection.settimeout(self.timeout)
+        return b"".join(chunks)
+
+    def _linger(self) -> None:
+        """Before closing on a body left unread: end our side, and take (and drop) a little of
+        what the client still sends, so that it reads the answer rather than a reset."""
+        with contextlib.suppress(OSError):
+            self.wfile.flush()
+            self.connection.shutdown(socket.SHUT_WR)
+            self.connection.settimeout(0.5)
+            for _ in range(16):
+                if not self.connection.recv(1 << 16):
+                    break
 
     def _authorised(self) -> bool:
         key = self.app.api_key
@@ -218,13 +354,19 @@ class _Handler(BaseHTTPRequestHandler):
             self._error(404, f"no route {self.path}")
             return
         try:
-            n = int(self.headers.get("Content-Length") or 0)
-            body = json.loads(self.rfile.read(n) or b"null")
-        except ValueError:
-            self._error(400, "the request body is not JSON")
+            raw = self._body()
+        except RequestError as err:  # the body is not read: the connection cannot go on
+            with contextlib.suppress(OSError):
+                self._error(err.status, err.message, close=True)
+            self._linger()
+            return
+        except (TimeoutError, OSError):  # the client went silent or away while sending
+            self.close_connection = True
+            with contextlib.suppress(OSError):
+                self._error(408, f"the request body did not come within {self.timeout:g} s", True)
             return
         try:
-            self._send(200, self.app.chat(body))
+            self._send(200, self.app.chat(parse_body(raw)))
         except RequestError as err:
             self._error(err.status, err.message)
         except Exception as err:  # a failed generation is the request's 500, never the server's end
@@ -234,8 +376,20 @@ class _Handler(BaseHTTPRequestHandler):
 class ChatServer:
     """`ChatApp` behind a threading HTTP server; `port=0` picks a free port (see `url`)."""
 
-    def __init__(self, app: ChatApp, host: str = "127.0.0.1", port: int = 0, quiet: bool = True):
-        handler = type("Handler", (_Handler,), {"app": app, "quiet": quiet})
+    def __init__(
+        self,
+        app: ChatApp,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        quiet: bool = True,
+        *,
+        read_timeout: float = READ_TIMEOUT_S,
+        max_body: int = MAX_BODY_BYTES,
+    ):
+        if not read_timeout > 0 or max_body < 1:
+            raise ValueError("read_timeout and max_body must be positive")
+        attrs = {"app": app, "quiet": quiet, "timeout": read_timeout, "max_body": max_body}
+        handler = type("Handler", (_Handler,), attrs)
         self.app = app
         self.httpd = ThreadingHTTPServer((host, port), handler)
         self.httpd.daemon_threads = True
@@ -283,8 +437,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ignore-grammar", action="store_true", help="ignore structured_outputs (for testing)"
     )
+    p.add_argument(
+        "--max-prompt-tokens",
+        type=int,
+        default=MAX_PROMPT_TOKENS,
+        metavar="N",
+        help=f"refuse longer prompts (default {MAX_PROMPT_TOKENS}, at most the model's positions)",
+    )
+    p.add_argument(
+        "--max-tokens-cap",
+        type=int,
+        default=MAX_TOKENS_CAP,
+        metavar="N",
+        help=f"the most max_tokens a request may ask for (default {MAX_TOKENS_CAP})",
+    )
     p.add_argument("--verbose", action="store_true", help="log every request")
     args = p.parse_args(argv)
+    if args.max_prompt_tokens < 1 or args.max_tokens_cap < 1:
+        p.error("--max-prompt-tokens and --max-tokens-cap must be positive")
     key = None
     if args.api_key_env:
         key = os.environ.get(args.api_key_env)
@@ -292,7 +462,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"m3p serve: ${args.api_key_env} is not set", file=sys.stderr)
             return 2
     try:
-        app = ChatApp(args.model, args.name, honour_grammar=not args.ignore_grammar, api_key=key)
+        app = ChatApp(
+            args.model,
+            args.name,
+            honour_grammar=not args.ignore_grammar,
+            api_key=key,
+            max_prompt_tokens=args.max_prompt_tokens,
+            max_tokens_cap=args.max_tokens_cap,
+        )
         server = ChatServer(app, args.host, args.port, quiet=not args.verbose)
     except GeneratorError as err:
         print(f"m3p serve: {err}", file=sys.stderr)

@@ -10,7 +10,12 @@ The fields of a score (all JSON):
 - ``api``: the paper's R_API, |used ∩ required| / |required| over the primitives of the call log.
 - ``exec``: R_exec: the code compiled (or ran) and the solver returned a status.
 - ``correct``: R_corr, the paper's SR: the solver status is the expected one and, for a solvable
-  sample, the plan passes every check of the verifier against the sample's mission.
+  sample, the plan passes every check of the verifier against the sample's mission; for a
+  sample that is infeasible by design, the answer's mission poses the sample's problem (or a
+  relaxation of it: `problem_difference`) and our own solve of that mission proves it has no
+  plan (`infeasible_by_our_solve`): a Python answer's mission is read from its program
+  (`m3pdsl.translate.from_python`), never taken from what the program reports about itself.
+- ``proof``: for such a correct answer, the proof that its mission has no plan.
 - ``traj_ok`` / ``semantic_ok`` / ``collision_free``: the verifier's checks split as the paper's
   robotics metrics (trajectory feasibility: start, goal, continuity, workspace, links, steps,
   contacts; semantics: spatial styles, couplings, meeting points, distances; collisions); None
@@ -22,6 +27,8 @@ The fields of a score (all JSON):
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 from typing import Any
 
@@ -82,6 +89,202 @@ def path_length(paths: dict[str, Any]) -> float | None:
     return total if any_path else None
 
 
+# --- does an answer pose the sample's problem? ---------------------------------------------------
+
+PROBLEM_TOL = 1e-6
+"""Absolute and relative tolerance on every number compared by `problem_difference`."""
+
+# the fields of each modality that state the problem; the others (segments, facets, samples,
+# resolution) choose a discretization, which an INFEASIBLE status never depends on
+_PROBLEM_FIELDS = {
+    "uav": ("start", "goal"),
+    "arm": ("links", "base", "target"),
+    "biped": ("left", "right", "goal", "steps", "step_length"),
+    "fingers": ("object", "count", "friction"),
+    "gripper": ("object", "links", "base", "friction", "count"),
+}
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(float(a), float(b), rel_tol=PROBLEM_TOL, abs_tol=PROBLEM_TOL)
+
+
+def _vec_close(a, b) -> bool:
+    return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b, strict=True))
+
+
+def _corners(shape) -> list[list[float]]:
+    from m3pdsl.ir import models as ir
+
+    if isinstance(shape, ir.Box):
+        return [list(c) for c in itertools.product(*zip(shape.lower, shape.upper, strict=True))]
+    return [list(v) for v in shape.vertices]
+
+
+def _same_shape(a, b) -> bool:
+    """The same convex set: the same corners (a box's, a polygon's vertices) in any order."""
+    ca, cb = _corners(a), _corners(b)
+    if len(ca) != len(cb):
+        return False
+    left = list(cb)
+    for p in ca:
+        k = next((i for i, q in enumerate(left) if _vec_close(p, q)), None)
+        if k is None:
+            return False
+        left.pop(k)
+    return True
+
+
+def _match_shapes(mine: list, theirs: list, what: str) -> tuple[dict[str, str] | None, str]:
+    """{answer name: sample name} pairing items of the same shape, or (None, the difference)."""
+    if len(mine) != len(theirs):
+        return None, f"{len(mine)} {what}, the sample has {len(theirs)}"
+    names: dict[str, str] = {}
+    left = list(mine)
+    for t in theirs:
+        k = next((i for i, m in enumerate(left) if _same_shape(m.shape, t.shape)), None)
+        if k is None:
+            return None, f"no {what[:-1]} of the answer is the sample's `{t.name}`"
+        names[left.pop(k).name] = t.name
+    return names, ""
+
+
+def _pair_by_name(mine: list, theirs: list) -> list[tuple]:
+    """(answer item, sample item) pairs: the same name first, the rest in their order."""
+    by_name = {m.name: m for m in mine}
+    pairs, rest_t = [], []
+    for t in theirs:
+        m = by_name.pop(t.name, None)
+        (pairs.append((m, t)) if m is not None else rest_t.append(t))
+    rest_m = [m for m in mine if m.name in by_name]
+    return pairs + list(zip(rest_m, rest_t, strict=False))
+
+
+def _rename(name: str, names: dict[str, str] | None) -> str:
+    """An answer's name as the sample's (`names`), or a sample's own (`names` None)."""
+    return name if names is None else names.get(name, f"?{name}")
+
+
+def _spec_key(v, names: dict[str, str] | None):
+    """A value to compare: a reference or a name in the sample's names, a number as it is."""
+    from m3pdsl.ir import models as ir
+
+    if isinstance(v, ir.Ref):
+        return ("ref", _rename(v.name, names), v.quantity)
+    if isinstance(v, str):
+        return ("name", _rename(v, names))
+    return v
+
+
+def _same_value(a, b) -> bool:
+    if isinstance(a, tuple) or isinstance(b, tuple) or a is None or b is None:
+        return a == b
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, list) or isinstance(b, list):
+        return False
+    return _close(a, b)
+
+
+def _instruction_key(ins, obstacles: dict[str, str] | None) -> tuple:
+    return tuple(
+        (s.kind, _rename(s.obstacle, obstacles), str(s.side), s.times, s.direction)
+        for s in ins.sequence
+    )
+
+
+def _subset(mine: list, theirs: list, same) -> object | None:
+    """The first item of `mine` with no counterpart left in `theirs` (None: a sub-multiset)."""
+    left = list(theirs)
+    for m in mine:
+        k = next((i for i, t in enumerate(left) if same(m, t)), None)
+        if k is None:
+            return m
+        left.pop(k)
+    return None
+
+
+def problem_difference(answer, sample) -> str | None:
+    """How the problem `answer` poses differs from `sample`'s (both checked `ir.Mission`s);
+    None when it is the sample's problem or a relaxation of it, so that a proof that the
+    answer has no plan is a proof that the sample has none.
+
+    The same problem: the same workspace, the same obstacles and objects (shapes equal within
+    `PROBLEM_TOL`; names may differ), the same shared points, and agent for agent the same
+    modality and the same problem fields (starts, goals, links, bases, steps, step length,
+    contact count, friction: `_PROBLEM_FIELDS`; agents paired by name, then in order). A
+    relaxation may only drop some of the sample's instructions, couplings and distance bounds
+    (fewer constraints never remove a plan). Objectives, discretizations and solve settings are
+    not compared: an INFEASIBLE status is a proof in the mission's own terms, at every
+    discretization (`m3pdsl.compiler.proofs`)."""
+    if len(answer.workspace.lower) != len(sample.workspace.lower):
+        return "the workspace has another dimension"
+    if not (
+        _vec_close(answer.workspace.lower, sample.workspace.lower)
+        and _vec_close(answer.workspace.upper, sample.workspace.upper)
+    ):
+        return "the workspace is not the sample's"
+    obstacles, why = _match_shapes(answer.obstacles, sample.obstacles, "obstacles")
+    if obstacles is None:
+        return why
+    objects, why = _match_shapes(answer.objects, sample.objects, "objects")
+    if objects is None:
+        return why
+    if len(answer.points) != len(sample.points):
+        return f"{len(answer.points)} shared points, the sample has {len(sample.points)}"
+    names: dict[str, str] = dict(objects)
+    for m, t in _pair_by_name(answer.points, sample.points):
+        if not _same_value(m.position, t.position):
+            return f"the shared point `{m.name}` is not the sample's `{t.name}`"
+        names[m.name] = t.name
+    if len(answer.agents) != len(sample.agents):
+        return f"{len(answer.agents)} agents, the sample has {len(sample.agents)}"
+    pairs = []
+    for modality in sorted({a.modality for a in [*answer.agents, *sample.agents]}):
+        mine = [a for a in answer.agents if a.modality == modality]
+        theirs = [a for a in sample.agents if a.modality == modality]
+        if len(mine) != len(theirs):
+            return f"{len(mine)} {modality} agents, the sample has {len(theirs)}"
+        pairs += _pair_by_name(mine, theirs)
+    names.update({m.name: t.name for m, t in pairs})
+    for m, t in pairs:
+        every = [f for f in type(t).model_fields if f not in ("name", "modality", "instructions")]
+        for f in _PROBLEM_FIELDS.get(m.modality, every):  # a modality not listed: every field
+            a, b = getattr(m, f), getattr(t, f)
+            if not _same_value(_spec_key(a, names), _spec_key(b, None)):
+                return f"`{m.name}`'s {f} is not the sample's `{t.name}`'s"
+        extra = _subset(
+            [_instruction_key(i, obstacles) for i in getattr(m, "instructions", None) or []],
+            [_instruction_key(i, None) for i in getattr(t, "instructions", None) or []],
+            lambda x, y: x == y,
+        )
+        if extra is not None:
+            return f"`{m.name}` has an instruction the sample does not give"
+
+    def ends(c, names) -> list:
+        return [_spec_key(c.lhs, names), _spec_key(c.rhs, names)]
+
+    def same_pair(x: list, y: list) -> bool:
+        return (_same_value(x[0], y[0]) and _same_value(x[1], y[1])) or (
+            _same_value(x[0], y[1]) and _same_value(x[1], y[0])
+        )
+
+    mine = [ends(c, names) for c in answer.couplings]
+    if _subset(mine, [ends(c, None) for c in sample.couplings], same_pair) is not None:
+        return "a coupling the sample does not give"
+
+    def bound(d, names) -> tuple:
+        return (d.sense, d.bound, [_spec_key(d.a, names), _spec_key(d.b, names)])
+
+    def same_bound(x, y) -> bool:
+        return x[0] == y[0] and _close(x[1], y[1]) and same_pair(x[2], y[2])
+
+    mine = [bound(d, names) for d in answer.distances]
+    if _subset(mine, [bound(d, None) for d in sample.distances], same_bound) is not None:
+        return "a distance bound the sample does not give"
+    return None
+
+
 def _base(sample: dict, fmt: str) -> dict[str, Any]:
     return {
         "id": sample["id"],
@@ -99,6 +302,7 @@ def _base(sample: dict, fmt: str) -> dict[str, Any]:
         "semantic_ok": None,
         "collision_free": None,
         "path_length_ratio": None,
+        "proof": None,
         "failure": "not executable",
         "error": None,
         "call_log": [],
@@ -106,7 +310,8 @@ def _base(sample: dict, fmt: str) -> dict[str, Any]:
     }
 
 
-def _run_dsl(code: str, sample: dict, mission, time_limit: float, out: dict) -> None:
+def _run_dsl(code: str, sample: dict, mission, time_limit: float, out: dict):
+    """Compile and solve a mission answer; its checked mission (None if it does not check)."""
     from m3pdsl.backends import SolverError, Status
     from m3pdsl.compiler import compile_text
     from m3pdsl.compiler.lower import LoweringError
@@ -118,12 +323,13 @@ def _run_dsl(code: str, sample: dict, mission, time_limit: float, out: dict) -> 
         written = compile_text(code, f"{sample['id']}.m3p")
     except MissionError as err:
         out["error"] = str(err)[:600]
-        return
+        return None
     try:
         sol = solve_mission(written, time_limit=time_limit, threads=1)
     except (SolverError, LoweringError, ValueError) as err:
         out["error"] = f"{type(err).__name__}: {err}"[:600]
-        return
+        return written
+    out["_message"] = sol.message
     out["call_log"] = [] if sol.lowered is None else list(sol.lowered.model.call_log)
     out["exec"] = sol.status is not Status.ERROR
     out["status"] = sol.status.value
@@ -139,6 +345,7 @@ def _run_dsl(code: str, sample: dict, mission, time_limit: float, out: dict) -> 
         out["_paths"] = {k: np.asarray(v).tolist() for k, v in sol.paths.items()}
     elif sol.status is not Status.INFEASIBLE:
         out["error"] = sol.message[:600]
+    return written
 
 
 def _run_python(code: str, sample: dict, mission, time_limit: float, out: dict, isolation) -> None:
@@ -153,7 +360,10 @@ def _run_python(code: str, sample: dict, mission, time_limit: float, out: dict, 
         out["error"] = f"{res['status']}: {why}"[:600]
         return
     out["exec"] = True
-    s = str(solve_status).lower()
+    # a claimed infeasibility the sandbox could not re-solve ("unverified") is still the claim:
+    # whether it counts is decided from the program's mission, never from its report
+    claimed = res.get("solve_claimed") if solve_status == "unverified" else None
+    s = str(claimed if claimed is not None else solve_status).lower()
     out["status"] = (
         "infeasible" if "infeasible" in s else ("optimal" if "optimal" in s else solve_status)
     )
@@ -172,6 +382,59 @@ def _run_python(code: str, sample: dict, mission, time_limit: float, out: dict, 
         out["_paths"] = ver.get("paths") or {}
 
 
+def _program_mission(code: str):
+    """(the checked mission a paper-format program poses, None) or (None, why not): read by
+    static analysis (`program_to_mission`, nothing executed), printed and checked as mission
+    text (the checks every mission goes through). A program with a statement the translation
+    skips poses more than that mission, so it has none."""
+    from m3pdsl.compiler import compile_text
+    from m3pdsl.compiler.printer import mission_to_text
+    from m3pdsl.diagnostics import MissionError
+    from m3pdsl.translate.from_python import program_to_mission
+
+    try:
+        tr = program_to_mission(code)
+        text = mission_to_text(tr.mission)
+    except MemoryError:
+        raise
+    except Exception as err:  # untrusted source: whatever the translation meets, no mission
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        return None, f"the program cannot be read as a mission: {first}"[:400]
+    if tr.skipped:
+        return None, f"the program does more than a mission can say ({tr.skipped[0]})"[:400]
+    try:
+        return compile_text(text, "<program>"), None
+    except MissionError as err:
+        first = (str(err).strip().splitlines() or ["it does not check"])[0]
+        return None, f"the program's mission does not check: {first}"[:400]
+
+
+def infeasible_by_our_solve(
+    written, mission, time_limit: float = SCORE_TIME_LIMIT, message: str | None = None
+) -> tuple[str | None, str | None]:
+    """(proof, None) when `written` (a checked mission an answer poses) is `mission`'s problem
+    or a relaxation of it (`problem_difference`) and our solve proves it has no plan; else
+    (None, why not). `message`: the proof of a solve already made of `written` as it is."""
+    from m3pdsl.backends import SolverError, Status
+    from m3pdsl.compiler.lower import LoweringError
+    from m3pdsl.pipeline import solve_mission
+
+    why = problem_difference(written, mission)
+    if why is not None:
+        return None, f"the answer's mission is not the sample's problem: {why}"
+    if message is not None:
+        return message, None
+    try:  # our settings, not the answer's
+        sol = solve_mission(
+            written.model_copy(update={"solve": None}), time_limit=time_limit, threads=1
+        )
+    except (SolverError, LoweringError, ValueError) as err:
+        return None, f"our solve of the answer's mission failed: {type(err).__name__}: {err}"
+    if sol.status is not Status.INFEASIBLE:
+        return None, f"our solve of the answer's mission ends {sol.status.value}, not infeasible"
+    return sol.message, None
+
+
 def score_completion(
     sample: dict,
     text: str,
@@ -187,14 +450,16 @@ def score_completion(
     comp = parse_completion(text)
     out["format"] = comp.format_ok
     mission = ir.Mission.model_validate_json(sample["ir"])
+    written = None
+    if fmt not in ("dsl", "python"):
+        raise ValueError(f"unknown format {fmt!r}: use dsl or python")
     if not comp.has_code:
         out["error"] = "no <code> block"
     elif fmt == "dsl":
-        _run_dsl(comp.code, sample, mission, time_limit, out)
-    elif fmt == "python":
-        _run_python(comp.code, sample, mission, time_limit, out, isolation)
+        written = _run_dsl(comp.code, sample, mission, time_limit, out)
     else:
-        raise ValueError(f"unknown format {fmt!r}: use dsl or python")
+        _run_python(comp.code, sample, mission, time_limit, out, isolation)
+    message = out.pop("_message", None)
     out["api"] = _coverage(out["call_log"], sample.get("required_primitives") or [])
     solved_expected = sample["expected_status"] == "solved"
     if out["exec"]:
@@ -202,8 +467,20 @@ def score_completion(
             out["correct"] = out["status"] in ("optimal", "feasible") and bool(
                 out.get("verdict_ok")
             )
-        else:
-            out["correct"] = out["status"] == "infeasible"
+        elif out["status"] == "infeasible":
+            # the answer says "no plan": that counts only for the sample's own problem, proven
+            # by our solve (a program's report is its own word, and any mission has a proof)
+            if fmt == "python":
+                written, why = _program_mission(comp.code)
+                message = None
+            else:
+                why = None
+            if written is not None:
+                proof, why = infeasible_by_our_solve(written, mission, time_limit, message)
+                out["proof"] = proof
+            out["correct"] = out["proof"] is not None
+            if why is not None:
+                out["error"] = f"its infeasibility does not count: {why}"[:600]
     paths = out.pop("_paths", None)
     ref = (sample.get("metrics") or {}).get("path_length")
     if paths and ref:
@@ -240,10 +517,13 @@ def failed_score(sample: dict, fmt: str, why: str, time_s: float = 0.0) -> dict[
 
 __all__ = [
     "FAILURE_MODES",
+    "PROBLEM_TOL",
     "SCORE_TIME_LIMIT",
     "classify_failure",
     "failed_score",
+    "infeasible_by_our_solve",
     "path_length",
+    "problem_difference",
     "score_completion",
     "split_checks",
 ]
