@@ -29,6 +29,7 @@ from m3pdsl.compiler.lower import (
     region_count,
 )
 from m3pdsl.compiler.proofs import prove_infeasible
+from m3pdsl.geometry.regions import OutOfTime
 from m3pdsl.ir import models as ir
 from m3pdsl.primitives import ik
 from m3pdsl.verify import Verdict
@@ -154,8 +155,8 @@ def solve_mission(
     if proof is not None:
         # lowered all the same, unsolved: its call log and model say what the mission uses
         try:
-            lowered = lower(mission)
-        except (LoweringError, ValueError):
+            lowered = lower(mission, deadline=None if limit is None else t0 + limit)
+        except (LoweringError, ValueError, OutOfTime):
             lowered = None
         times = {"proofs": proof_time, "compile": time.perf_counter() - t0 - proof_time}
         return MissionSolution(Status.INFEASIBLE, proof, lowered, times=times)
@@ -345,7 +346,17 @@ def _solve_once(
     the lowering adds arms' witness regions (`lower(witnesses=True)`). A MIP without a solution
     comes back INFEASIBLE or TIME_LIMIT about the MIP, not the mission."""
     t0 = time.perf_counter()
-    lowered = lower(mission, witnesses=level > 0, routes="gcs" if strategy == "gcs" else "length")
+    try:
+        lowered = lower(
+            mission,
+            witnesses=level > 0,
+            routes="gcs" if strategy == "gcs" else "length",
+            deadline=None if time_limit is None else t0 + time_limit,
+        )
+    except OutOfTime as e:
+        out = MissionSolution(Status.TIME_LIMIT, str(e), None, times={"regions": time.perf_counter() - t0})
+        out.explanation = str(e)
+        return out
     t1 = time.perf_counter()
     times = {"regions": lowered.region_time_s, "compile": t1 - t0 - lowered.region_time_s}
     if lowered.infeasible is not None:

@@ -341,7 +341,12 @@ def _arm_witnesses(
     return out
 
 
-def lower(mission: ir.Mission, witnesses: bool = False, routes: str = "length") -> Lowered:
+def lower(
+    mission: ir.Mission,
+    witnesses: bool = False,
+    routes: str = "length",
+    deadline: float | None = None,
+) -> Lowered:
     """The flat MIP of a checked mission. `witnesses` adds, for every arm with a fixed base and
     target, the regions of a witness chain found by sampling joint angles (`_arm_witnesses`):
     a refinement of the region cover that the paper's formulation (and so the handbook's
@@ -349,7 +354,9 @@ def lower(mission: ir.Mission, witnesses: bool = False, routes: str = "length") 
     `routes` picks how each UAV's route is searched: "length" (`route.shortest_route`'s Dijkstra
     search by portal-to-portal length) or "gcs" (Drake's graph of convex sets over the same
     product graph, `compiler.gcs.gcs_route`, with the Dijkstra route as a candidate, so never
-    longer; the Dijkstra route where GCS declines: a free end, a graph over its size)."""
+    longer; the Dijkstra route where GCS declines: a free end, a graph over its size).
+    `deadline` (a `time.perf_counter()` value: the solve's time limit) stops the growing of safe
+    regions, the longest step, with `geometry.regions.OutOfTime` once it has passed."""
     if routes not in ("length", "gcs"):
         raise ValueError(f"unknown route search {routes!r}: use 'length' or 'gcs'")
     ws = mission.workspace
@@ -390,7 +397,13 @@ def lower(mission: ir.Mission, witnesses: bool = False, routes: str = "length") 
             regions = box_cover(lower_b, upper_b, blocked)
         else:
             regions = safe_regions(
-                lower_b, upper_b, blocked, seeds, max_regions=n_regions, rng_seed=disc.seed or 0
+                lower_b,
+                upper_b,
+                blocked,
+                seeds,
+                max_regions=n_regions,
+                rng_seed=disc.seed or 0,
+                deadline=deadline,
             )
         model.log_call("generate_iris_regions")
     chain_regions = None
@@ -404,6 +417,7 @@ def lower(mission: ir.Mission, witnesses: bool = False, routes: str = "length") 
             chain_seeds,
             max_regions=max(4, 2 * len(obs_list) + 4) if disc.regions is None else disc.regions,
             rng_seed=disc.seed or 0,
+            deadline=deadline,
         )
     # a chain with exact lengths from each free arm's base to its target, clear of what blocks it
     witnesses = (

@@ -12,6 +12,7 @@ free space, found on the grid the box faces cut (no IRIS, well under a second at
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,10 @@ import numpy as np
 from m3pdsl.geometry.shapes import ConvexShape, box, overlap_depth
 
 _MARGIN = 1e-6
+
+
+class OutOfTime(RuntimeError):
+    """A geometric step stopped at the caller's deadline (the solve's time limit)."""
 
 
 @dataclass(frozen=True)
@@ -91,7 +96,23 @@ def free_cells(lower, upper, obstacles: list[ConvexShape]) -> list[np.ndarray]:
         cuts.append(np.array(sorted(c)))
     mids = [0.5 * (c[:-1] + c[1:]) for c in cuts]
     grid = np.array(np.meshgrid(*mids, indexing="ij")).reshape(d, -1).T
-    return [p for p in grid if not any(o.contains(p, tol=_MARGIN) for o in obstacles)]
+    return list(grid[~inside_any(obstacles, grid, _MARGIN)])
+
+
+def inside_any(shapes_: list, points: np.ndarray, tol: float, chunk: int = 65536) -> np.ndarray:
+    """Per row of `points`, whether it lies in any of `shapes_` (each `A x <= b + tol`): one
+    product per shape over chunks of points, not a Python loop over points and shapes."""
+    points = np.atleast_2d(np.asarray(points, float))
+    out = np.zeros(len(points), bool)
+    for lo in range(0, len(points), chunk):
+        block = points[lo : lo + chunk]
+        hit = out[lo : lo + chunk]
+        for sh in shapes_:
+            rest = np.flatnonzero(~hit)
+            if rest.size == 0:
+                break
+            hit[rest] = np.all(block[rest] @ sh.A.T <= sh.b + tol, axis=1)
+    return out
 
 
 def safe_regions(
@@ -102,11 +123,14 @@ def safe_regions(
     max_regions: int | None = None,
     rng_seed: int = 0,
     samples: int = 200,
+    deadline: float | None = None,
 ) -> list[Region]:
     """IRIS regions from `seeds` (mission points, in order), then free cells, then random samples.
 
     A seed already inside a region, or inside an obstacle, is skipped. With `max_regions` None
     every cell and sample seed is tried, so the regions cover the free space as IRIS can.
+    With `deadline` (a `time.perf_counter()` value) growing stops with `OutOfTime` once it has
+    passed.
     """
     from pydrake.geometry.optimization import HPolyhedron, Iris, IrisOptions
 
@@ -125,18 +149,27 @@ def safe_regions(
         + list(random_seeds)
     )
 
+    pts = np.asarray(candidates, float).reshape(-1, lower.size)
+    # a candidate outside the workspace or in an obstacle is never a seed; one inside a region
+    # grown before it is skipped (marked as each region is added)
+    skip = np.any(pts < lower, axis=1) | np.any(pts > upper, axis=1)
+    skip |= inside_any(obstacles, pts, _MARGIN)
     regions: list[Region] = []
-    for p in candidates:
+    for i in range(len(pts)):
         if max_regions is not None and len(regions) >= max_regions:
             break
-        if np.any(p < lower) or np.any(p > upper):
+        if skip[i]:
             continue
-        if any(o.contains(p, tol=_MARGIN) for o in obstacles):
-            continue
-        if any(r.contains(p, tol=-_MARGIN) for r in regions):
-            continue
-        hp = Iris(drake_obstacles, p, domain, options)
-        regions.append(Region(np.asarray(hp.A()), np.asarray(hp.b()), f"iris:{len(regions)}"))
+        if deadline is not None and time.perf_counter() > deadline:
+            raise OutOfTime(
+                f"the time limit ran out while growing safe regions ({len(regions)} grown"
+                + (f" of {max_regions})" if max_regions is not None else ")")
+            )
+        hp = Iris(drake_obstacles, pts[i], domain, options)
+        region = Region(np.asarray(hp.A()), np.asarray(hp.b()), f"iris:{len(regions)}")
+        regions.append(region)
+        rest = i + 1 + np.flatnonzero(~skip[i + 1 :])
+        skip[rest] = np.all(pts[rest] @ region.A.T <= region.b - _MARGIN, axis=1)
     return regions
 
 
