@@ -346,6 +346,11 @@ def _solve_once(
     the lowering adds arms' witness regions (`lower(witnesses=True)`). A MIP without a solution
     comes back INFEASIBLE or TIME_LIMIT about the MIP, not the mission."""
     t0 = time.perf_counter()
+    if time_limit is not None and time_limit <= 0:
+        why = "the time limit ran out before the mission was lowered"
+        out = MissionSolution(Status.TIME_LIMIT, why, None)
+        out.explanation = why
+        return out
     try:
         lowered = lower(
             mission,

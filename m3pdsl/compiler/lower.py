@@ -21,7 +21,9 @@ from m3pdsl.geometry.regions import (
     Ray,
     Region,
     adjacency,
+    MAX_COVER_CELLS,
     box_cover,
+    cover_cells,
     ray_sides,
     ring_boxes,
     safe_regions,
@@ -196,10 +198,14 @@ def region_count(mission: ir.Mission) -> int:
 
 def region_source(mission: ir.Mission) -> str:
     """Where `lower` takes the safe regions from: "cover" (`box_cover`, exact) for a box world
-    the writer gave no `discretize { regions }`, else "iris" (`safe_regions`, the paper's)."""
+    the writer gave no `discretize { regions }` whose grid fits (`MAX_COVER_CELLS`), else
+    "iris" (`safe_regions`, the paper's)."""
     disc = mission.discretization or ir.Discretization()
-    blocked = [obstacle_shape(o) for o in [*mission.obstacles, *mission.objects]]
-    return "cover" if disc.regions is None and all(map(shapes.is_axis_box, blocked)) else "iris"
+    blocked = [obstacle_shape(o) for o in [*mission.objects, *mission.obstacles]]
+    if disc.regions is not None or not all(map(shapes.is_axis_box, blocked)):
+        return "iris"
+    ws = mission.workspace
+    return "cover" if cover_cells(ws.lower, ws.upper, blocked) <= MAX_COVER_CELLS else "iris"
 
 
 def with_paper_regions(mission: ir.Mission) -> ir.Mission:
@@ -394,7 +400,7 @@ def lower(
     # a hand alone picks contacts on its object: nothing moves through free space
     if mission.points or any(not isinstance(a, ir.FingersAgent) for a in mission.agents):
         if source == "cover":
-            regions = box_cover(lower_b, upper_b, blocked)
+            regions = box_cover(lower_b, upper_b, blocked, deadline=deadline)
         else:
             regions = safe_regions(
                 lower_b,

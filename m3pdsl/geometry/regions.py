@@ -79,7 +79,9 @@ def _to_drake(shape: ConvexShape):
     return VPolytope(HPolyhedron(shape.A, shape.b))
 
 
-def free_cells(lower, upper, obstacles: list[ConvexShape]) -> list[np.ndarray]:
+def free_cells(
+    lower, upper, obstacles: list[ConvexShape], deadline: float | None = None
+) -> list[np.ndarray]:
     """Centres of the grid cells cut by every obstacle's bounding coordinates that are obstacle-free.
 
     For axis-aligned boxes each free cell lies wholly in free space; for polygons the centres are
@@ -95,24 +97,55 @@ def free_cells(lower, upper, obstacles: list[ConvexShape]) -> list[np.ndarray]:
             c.update(x for x in (lo[i], hi[i]) if lower[i] < x < upper[i])
         cuts.append(np.array(sorted(c)))
     mids = [0.5 * (c[:-1] + c[1:]) for c in cuts]
+    total = int(np.prod([len(m) for m in mids]))
+    if total > MAX_SEED_CELLS:
+        # a world of many obstacles in 3D cuts hundreds of millions of cells: seeds from an
+        # evenly thinned grid of at most MAX_SEED_CELLS (the regions need far fewer seeds)
+        keep = (MAX_SEED_CELLS / total) ** (1.0 / d)
+        mids = [
+            m[np.unique(np.linspace(0, len(m) - 1, max(1, int(len(m) * keep))).round().astype(int))]
+            for m in mids
+        ]
     grid = np.array(np.meshgrid(*mids, indexing="ij")).reshape(d, -1).T
-    return list(grid[~inside_any(obstacles, grid, _MARGIN)])
+    return list(grid[~inside_any(obstacles, grid, _MARGIN, deadline=deadline)])
 
 
-def inside_any(shapes_: list, points: np.ndarray, tol: float, chunk: int = 65536) -> np.ndarray:
+MAX_SEED_CELLS = 1_000_000
+"""The most grid cells `free_cells` tests as seeds (2D worlds of up to 500 obstacles stay under
+it whole)."""
+
+
+def inside_any(
+    shapes_: list,
+    points: np.ndarray,
+    tol: float,
+    chunk: int = 65536,
+    deadline: float | None = None,
+) -> np.ndarray:
     """Per row of `points`, whether it lies in any of `shapes_` (each `A x <= b + tol`): one
     product per shape over chunks of points, not a Python loop over points and shapes."""
     points = np.atleast_2d(np.asarray(points, float))
     out = np.zeros(len(points), bool)
     for lo in range(0, len(points), chunk):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise OutOfTime("the time limit ran out while placing the seeds of the safe regions")
         block = points[lo : lo + chunk]
         hit = out[lo : lo + chunk]
         for sh in shapes_:
             rest = np.flatnonzero(~hit)
             if rest.size == 0:
                 break
-            hit[rest] = np.all(block[rest] @ sh.A.T <= sh.b + tol, axis=1)
+            hit[rest] = _inside(sh.A, sh.b + tol, block[rest])
     return out
+
+
+def _inside(A: np.ndarray, b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """`A x <= b` for every row x of `points`: one matrix-vector product per half-space (a
+    product with the few columns of `A` at once is several times slower in numpy)."""
+    ok = np.ones(len(points), bool)
+    for a_k, b_k in zip(A, b, strict=True):
+        ok &= points @ a_k <= b_k
+    return ok
 
 
 def safe_regions(
@@ -145,7 +178,7 @@ def safe_regions(
     random_seeds = rng.uniform(lower, upper, size=(samples, lower.size))
     candidates = (
         [np.asarray(s, float) for s in seeds]
-        + free_cells(lower, upper, obstacles)
+        + free_cells(lower, upper, obstacles, deadline=deadline)
         + list(random_seeds)
     )
 
@@ -153,7 +186,7 @@ def safe_regions(
     # a candidate outside the workspace or in an obstacle is never a seed; one inside a region
     # grown before it is skipped (marked as each region is added)
     skip = np.any(pts < lower, axis=1) | np.any(pts > upper, axis=1)
-    skip |= inside_any(obstacles, pts, _MARGIN)
+    skip |= inside_any(obstacles, pts, _MARGIN, deadline=deadline)
     regions: list[Region] = []
     for i in range(len(pts)):
         if max_regions is not None and len(regions) >= max_regions:
@@ -169,7 +202,7 @@ def safe_regions(
         region = Region(np.asarray(hp.A()), np.asarray(hp.b()), f"iris:{len(regions)}")
         regions.append(region)
         rest = i + 1 + np.flatnonzero(~skip[i + 1 :])
-        skip[rest] = np.all(pts[rest] @ region.A.T <= region.b - _MARGIN, axis=1)
+        skip[rest] = _inside(region.A, region.b - _MARGIN, pts[rest])
     return regions
 
 
@@ -211,6 +244,28 @@ def _compressed_grid(lower, upper, boxes: list[ConvexShape], tol: float):
     return cuts, free
 
 
+MAX_COVER_CELLS = 5_000_000
+"""The most cells `box_cover`'s grid may have: its prefix sums take 8 bytes a cell, its masks and
+scores some 20 more (about 140 MB at the cap); 1,000 boxes in 2D are at most 4 million cells, but
+in 3D 200 boxes can already cut 64 million."""
+
+
+def cover_cells(lower, upper, boxes: list[ConvexShape]) -> int:
+    """How many cells `box_cover`'s grid has at most: the product over the axes of the distinct
+    box bounds strictly inside the workspace, plus one (merging cuts within `tol` only lowers it)."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    total = 1
+    for i in range(lower.size):
+        inner = {
+            float(x)
+            for o in boxes
+            for x in (o.bounds()[0][i], o.bounds()[1][i])
+            if lower[i] < x < upper[i]
+        }
+        total *= len(inner) + 1
+    return total
+
+
 def box_cover(
     lower,
     upper,
@@ -218,6 +273,7 @@ def box_cover(
     prune: bool = True,
     label: str = "cover",
     tol: float = 1e-9,
+    deadline: float | None = None,
 ) -> list[Region]:
     """Boxes whose union is exactly the free space of a world of axis-aligned box obstacles
     (`shapes.is_axis_box`; parts outside the workspace are clipped, touching and overlapping
@@ -233,9 +289,16 @@ def box_cover(
     first). The cover is complete by construction: its size is set by the geometry. Cuts closer
     than `tol` times the workspace's size are merged (boxes that meet up to rounding leave no
     sliver between them; a region may reach that far into an obstacle). Each box is a `Region`
-    labelled `{label}:k`."""
+    labelled `{label}:k`. The grid may hold at most `MAX_COVER_CELLS` cells (`cover_cells`:
+    else ValueError); with `deadline` (a `time.perf_counter()` value) the growing stops with
+    `OutOfTime` once it has passed."""
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     d = lower.size
+    cells = cover_cells(lower, upper, boxes)
+    if cells > MAX_COVER_CELLS:
+        raise ValueError(
+            f"the exact cover's grid would have {cells:.3g} cells, over {MAX_COVER_CELLS:.3g}"
+        )
     cuts, free = _compressed_grid(lower, upper, boxes, tol * float(np.max(upper - lower)))
     shape = free.shape
     if not free.any():
@@ -265,9 +328,13 @@ def box_cover(
     covered = ~free
     cover: list[tuple[list[int], list[int]]] = []
     flat_covered = covered.reshape(-1)
-    for flat in order:
+    for step, flat in enumerate(order):
         if flat_covered[flat]:
             continue
+        if deadline is not None and step % 64 == 0 and time.perf_counter() > deadline:
+            raise OutOfTime(
+                f"the time limit ran out while covering the free space ({len(cover)} boxes so far)"
+            )
         a = list(np.unravel_index(flat, shape))
         b = [x + 1 for x in a]
         growing = [True] * (2 * d)

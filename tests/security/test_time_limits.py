@@ -41,6 +41,26 @@ def test_time_limit_holds_while_growing_regions() -> None:
     assert "safe regions" in sol.message
 
 
+def test_time_limit_holds_in_a_3d_box_world() -> None:
+    """120 boxes in 3D: too many cells for the exact cover, so IRIS; the seeds' grid is thinned
+    and both the seeds and the growing stop at the deadline."""
+    rng = random.Random(2)
+    lines = ["workspace [0, 20] x [0, 20] x [0, 20]"]
+    for i in range(120):
+        x, y, z = (rng.uniform(2, 16) for _ in range(3))
+        s = rng.uniform(0.1, 0.6)
+        lines.append(
+            f"obstacle o{i} = box ({x:.3f}, {y:.3f}, {z:.3f}) .. "
+            f"({x + s:.3f}, {y + s:.3f}, {z + s:.3f})"
+        )
+    lines.append("agent d : uav { start (0.5, 0.5, 0.5) goal (19.5, 19.5, 19.5) }")
+    mission = compile_text("\n".join(lines) + "\n")
+    t0 = time.perf_counter()
+    sol = solve_mission(mission, time_limit=2)
+    assert time.perf_counter() - t0 < 2 + 12
+    assert sol.status is Status.TIME_LIMIT, sol.message
+
+
 def test_safe_regions_deadline_raises() -> None:
     mission = compile_text(_triangles(40))
     obs = [obstacle_shape(o) for o in mission.obstacles]
@@ -48,7 +68,7 @@ def test_safe_regions_deadline_raises() -> None:
     try:
         regions.safe_regions(ws.lower, ws.upper, obs, [], max_regions=50, deadline=0.0)
     except regions.OutOfTime as e:
-        assert "0 grown of 50" in str(e)
+        assert "safe regions" in str(e)
     else:
         raise AssertionError("a deadline in the past did not stop the growth")
 
