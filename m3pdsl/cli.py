@@ -1,11 +1,14 @@
 """`m3p`: check, format, describe and solve missions.
 
-Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad usage or a file
-that cannot be read. `fmt --check` exits 1 when a file is not in canonical form. `solve` adds
-3 infeasible (proved about the mission itself), 4 time limit without a solution, 5 a solution
-that fails verification, 6 solver error or a mission this build cannot lower, 7 no plan at the
-discretization used (the compiler refined what the mission left open; the mission may still have
-a plan); `run-python` uses the same codes for a program.
+Exit status: 0 success; 1 the mission has errors (diagnostics printed); 2 bad usage, a file that
+cannot be read (missing, not a regular file, over its size limit, not UTF-8) or an output that
+cannot be written (checked before any work; every file is written atomically, so a failed or
+killed write leaves the old one). `fmt --check` exits 1 when a file is not in canonical form.
+`solve` adds 3 infeasible (proved about the mission itself), 4 time limit without a solution
+(the CLI stops a solve that runs past its limit by max(5 s, a quarter of the limit), lowering
+included), 5 a solution that fails verification, 6 solver error or a mission this build cannot
+lower, 7 no plan at the discretization used (the compiler refined what the mission left open;
+the mission may still have a plan); `run-python` uses the same codes for a program.
 `eval` exits 0 when its run completes, whatever the scores, and 2 on bad usage; so does
 `compare`, whatever the difference.
 """
@@ -13,10 +16,14 @@ a plan); `run-python` uses the same codes for a program.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
+from m3pdsl import fileio
 from m3pdsl.compiler import run_front_end
 from m3pdsl.compiler.printer import mission_to_text
 from m3pdsl.diagnostics import render_all, to_json_obj
@@ -37,15 +44,36 @@ class _Usage(Exception):
     pass
 
 
-def _read(path: str) -> tuple[str, str]:
-    if path == "-":
-        return sys.stdin.read(), "<stdin>"
+def _read(path: str, limit: int = fileio.TEXT_LIMIT, what: str = "file") -> tuple[str, str]:
+    """A file's text (`-`: stdin) and the name diagnostics give it; a file that is not a regular
+    one, over `limit` bytes or not UTF-8 is a usage error (`fileio.read_text`)."""
     try:
-        return Path(path).read_text(), path
-    except OSError as err:
-        raise _Usage(f"cannot read {path}: {err.strerror}") from None
-    except UnicodeDecodeError:
-        raise _Usage(f"cannot read {path}: it is not UTF-8 text") from None
+        return fileio.read_text(path, limit, what), "<stdin>" if path == "-" else path
+    except fileio.FileError as err:
+        raise _Usage(str(err)) from None
+
+
+def _output(path: str | None, **kw) -> None:
+    """An output path checked before any work (`fileio.check_output`)."""
+    if path is not None:
+        try:
+            fileio.check_output(path, **kw)
+        except fileio.FileError as err:
+            raise _Usage(str(err)) from None
+
+
+def _output_dir(path: str, what: str = "output folder") -> None:
+    try:
+        fileio.check_output_dir(path, what)
+    except fileio.FileError as err:
+        raise _Usage(str(err)) from None
+
+
+def _plot_suffixes() -> tuple[str, ...]:
+    """The extensions matplotlib writes (png, pdf, svg, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(f".{k}" for k in sorted(FigureCanvasBase.get_supported_filetypes()))
 
 
 def _summary(diags) -> str:
@@ -60,18 +88,33 @@ def _summary(diags) -> str:
 
 
 def cmd_check(args) -> int:
+    """Every file is checked, an unreadable one too: with `--format json` one record per file
+    (`error` set for a file that could not be read), and exit 2 when some file could not be
+    read, else 1 when some mission has errors."""
     status = EXIT_OK
     report = []
     for path in args.files:
-        source, name = _read(path)
+        try:
+            source, name = _read(path, what="mission")
+        except _Usage as err:
+            status = EXIT_USAGE
+            if args.format == "json":
+                name = "<stdin>" if path == "-" else path
+                report.append(
+                    {"file": name, "ok": False, "error": str(err), "diagnostics": [], "ir": None}
+                )
+            else:
+                print(f"m3p: {err}", file=sys.stderr)
+            continue
         res = run_front_end(source, name)
         if not res.ok:
-            status = EXIT_MISSION_ERROR
+            status = max(status, EXIT_MISSION_ERROR)
         if args.format == "json":
             report.append(
                 {
                     "file": name,
                     "ok": res.ok,
+                    "error": None,
                     "diagnostics": [to_json_obj(d, source, name) for d in res.diagnostics],
                     "ir": res.mission.model_dump(mode="json") if res.ok and args.emit_ir else None,
                 }
@@ -108,8 +151,12 @@ def _format_source(source: str, name: str) -> tuple[str | None, object]:
 
 def cmd_fmt(args) -> int:
     status = EXIT_OK
+    if args.in_place:
+        for path in args.files:
+            if path != "-":
+                _output(path, what="formatted file")
     for path in args.files:
-        source, name = _read(path)
+        source, name = _read(path, what="mission")
         text, res = _format_source(source, name)
         if text is None:
             print(render_all(res.diagnostics, source, name), file=sys.stderr)
@@ -121,76 +168,153 @@ def cmd_fmt(args) -> int:
                 status = EXIT_MISSION_ERROR
         elif args.in_place and path != "-" and not name.endswith(".json"):
             if text != source:
-                Path(path).write_text(text)
+                _write(path, text)
         else:
             sys.stdout.write(text)
     return status
 
 
+def _write(path: str, data: str) -> None:
+    """`data` written to `path` atomically (`-`: stdout); a failed write is a usage error."""
+    try:
+        fileio.write_atomic(path, data)
+    except fileio.FileError as err:
+        raise _Usage(str(err)) from None
+
+
 def cmd_schema(args) -> int:
-    text = json.dumps(ir.json_schema(), indent=2) + "\n"
-    if args.out:
-        Path(args.out).write_text(text)
-    else:
-        sys.stdout.write(text)
+    _output(args.out, stdout=True, what="schema")
+    _write(args.out or "-", json.dumps(ir.json_schema(), indent=2) + "\n")
     return EXIT_OK
 
 
 def _checked(path: str):
     """Read and check a mission, printing its diagnostics; (result, name), result None on errors."""
-    source, name = _read(path)
+    source, name = _read(path, what="mission")
     res = run_front_end(source, name)
     if res.diagnostics:
         print(render_all(res.diagnostics, source, name), file=sys.stderr)
     return (res if res.ok else None), name
 
 
+class _Expired(BaseException):
+    """The solve ran past its time limit and the backstop's grace (`_backstop`); a
+    BaseException, so that no `except Exception` on the way swallows it."""
+
+
+def _grace(limit: float) -> float:
+    return max(5.0, 0.25 * limit)
+
+
+@contextlib.contextmanager
+def _backstop(limit: float | None):
+    """Raise `_Expired` in the main thread once `limit` seconds and a grace (`_grace`) have
+    passed: the bound on a solve whose stages do not all watch the time limit (a lowering of
+    very many obstacles ran for minutes under `--time-limit 10`). A SIGALRM, so it interrupts
+    Python code, not one long call into a library; None (no limit), or not the main thread
+    (the CLI called from a thread): no backstop."""
+    if limit is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expire(signum, frame):
+        raise _Expired
+
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, limit + _grace(limit))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _stage(tb) -> str:
+    """What the solve was doing where `tb` (an `_Expired`'s traceback) was raised."""
+    stage = "solving"
+    while tb is not None:
+        module = tb.tb_frame.f_globals.get("__name__", "")
+        if module.startswith(("m3pdsl.compiler", "m3pdsl.geometry", "m3pdsl.primitives")):
+            stage = "compiling the mission (lowering it to the MIP)"
+        elif module.startswith("m3pdsl.verify"):
+            stage = "verifying the plan"
+        elif module.startswith(("m3pdsl.backends", "m3pdsl.model")):
+            stage = "solving"
+        tb = tb.tb_next
+    return stage
+
+
 def cmd_solve(args) -> int:
+    import time
+
     from m3pdsl.backends import SolverError, Status
     from m3pdsl.backends.base import quiet_highs_banner
     from m3pdsl.compiler.lower import LoweringError
-    from m3pdsl.pipeline import solve_mission
+    from m3pdsl.pipeline import MissionSolution, mission_time_limit, solve_mission
 
+    _output(args.json, stdout=True, what="JSON result")
+    _output(args.plot, suffixes=_plot_suffixes() if args.plot else None, what="picture")
     res, name = _checked(args.file)
     if res is None:
         return EXIT_MISSION_ERROR
     quiet_highs_banner()
+    limit = mission_time_limit(args.time_limit, res.mission.solve)
+    t0 = time.perf_counter()
     try:
-        sol = solve_mission(
-            res.mission,
-            args.backend,
-            args.solver,
-            args.time_limit,
-            args.gap,
-            strategy=args.strategy,
-        )
+        with _backstop(limit):
+            sol = solve_mission(
+                res.mission,
+                args.backend,
+                args.solver,
+                args.time_limit,
+                args.gap,
+                strategy=args.strategy,
+            )
     except (SolverError, LoweringError) as err:
         print(f"m3p: {err}", file=sys.stderr)
         return EXIT_SOLVER
+    except _Expired as err:
+        took = time.perf_counter() - t0
+        sol = MissionSolution(
+            Status.TIME_LIMIT,
+            f"the time limit ({limit:g} s) ran out while {_stage(err.__traceback__)}: stopped "
+            f"at {took:.1f} s, {_grace(limit):g} s past it",
+            times={"total": took},
+        )
+    # with `--json -` stdout carries the JSON alone; the account goes to stderr
+    out = sys.stderr if args.json == "-" else sys.stdout
     times = ", ".join(f"{k} {v:.2f} s" for k, v in sol.times.items())
     obj = sol.result.objective if sol.result is not None else None
-    print(f"{name}: {sol.status.value}" + (f", objective {obj:.6g}" if obj is not None else ""))
-    print(f"  {sol.message}")
-    print(f"  times: {times}")
+    head = f"{name}: {sol.status.value}" + (f", objective {obj:.6g}" if obj is not None else "")
+    print(head, file=out)
+    print(f"  {sol.message}", file=out)
+    print(f"  times: {times}", file=out)
     if sol.verdict is not None:
-        print("  verified: all checks passed" if sol.verdict.ok else "  verification FAILED:")
-        if not sol.verdict.ok:
-            print("    " + sol.verdict.summary().replace("\n", "\n    "))
+        ok = sol.verdict.ok
+        print("  verified: all checks passed" if ok else "  verification FAILED:", file=out)
+        if not ok:
+            print("    " + sol.verdict.summary().replace("\n", "\n    "), file=out)
     if args.json:
-        Path(args.json).write_text(json.dumps(sol.to_json(), indent=2) + "\n")
+        _write(args.json, json.dumps(sol.to_json(), indent=2) + "\n")
     if args.plot:
         from m3pdsl.plot import plot_mission
 
-        plot_mission(
-            res.mission,
-            regions=sol.lowered.regions if sol.lowered is not None else None,
-            uav_paths=sol.paths or None,
-            points=sol.points or None,
-            **_plan_pictures(sol),
-            title=f"{Path(name).stem}: {sol.status.value}",
-            out=args.plot,
-        )
-        print(f"  picture: {args.plot}")
+        def draw(path: str) -> None:
+            plot_mission(
+                res.mission,
+                regions=sol.lowered.regions if sol.lowered is not None else None,
+                uav_paths=sol.paths or None,
+                points=sol.points or None,
+                **_plan_pictures(sol),
+                title=f"{Path(name).stem}: {sol.status.value}",
+                out=path,
+            )
+
+        try:
+            fileio.write_with(args.plot, draw)
+        except fileio.FileError as err:
+            raise _Usage(str(err)) from None
+        print(f"  picture: {args.plot}", file=out)
     if sol.status is Status.INFEASIBLE:
         return EXIT_INFEASIBLE
     if sol.status is Status.NO_PLAN:
@@ -226,6 +350,10 @@ def _plan_pictures(sol) -> dict:
 def cmd_export(args) -> int:
     from m3pdsl.compiler.lower import LoweringError, lower
 
+    out = Path(args.out)
+    if out.suffix.lower() not in (".lp", ".mps"):
+        raise _Usage(f"cannot tell the format of {out}: name it .lp or .mps")
+    _output(args.out, what="model file")
     res, _ = _checked(args.file)
     if res is None:
         return EXIT_MISSION_ERROR
@@ -237,13 +365,11 @@ def cmd_export(args) -> int:
     if lowered.infeasible is not None:
         print(f"m3p: nothing to export: {lowered.infeasible}", file=sys.stderr)
         return EXIT_INFEASIBLE
-    out = Path(args.out)
-    if out.suffix.lower() == ".lp":
-        lowered.model.write_lp(out)
-    elif out.suffix.lower() == ".mps":
-        lowered.model.write_mps(out)
-    else:
-        raise _Usage(f"cannot tell the format of {out}: name it .lp or .mps")
+    write = lowered.model.write_lp if out.suffix.lower() == ".lp" else lowered.model.write_mps
+    try:
+        fileio.write_with(out, write)
+    except fileio.FileError as err:
+        raise _Usage(str(err)) from None
     stats = lowered.model.stats()
     print(f"{out}: {stats.num_vars} variables ({stats.num_binary} binary), {stats.num_rows} rows")
     return EXIT_OK
@@ -279,14 +405,9 @@ def cmd_solvers(args) -> int:
 
 
 def cmd_run_python(args) -> int:
-    from m3pdsl.sandbox import format_result, run_program
+    from m3pdsl.sandbox import IsolationUnavailable, format_result, run_program
 
-    if args.file == "-":
-        program = sys.stdin.read()
-    elif not Path(args.file).is_file():
-        raise _Usage(f"cannot read {args.file}: no such file")
-    else:
-        program = Path(args.file)
+    program, _ = _read(args.file, what="program")  # regular files only, at most 16 MiB
     mission = None
     if args.mission:
         res, _ = _checked(args.mission)
@@ -294,8 +415,8 @@ def cmd_run_python(args) -> int:
             return EXIT_MISSION_ERROR
         mission = res.mission
     try:
-        result = run_program(program, mission, args.time_limit, args.memory)
-    except (OSError, UnicodeDecodeError, ValueError) as err:
+        result = run_program(program, mission, args.time_limit, args.memory, args.isolation)
+    except (OSError, UnicodeDecodeError, ValueError, IsolationUnavailable) as err:
         raise _Usage(f"cannot run {args.file}: {err}") from None
     print(json.dumps(result, indent=2) if args.json else format_result(result, args.file))
     ver = result.get("verification")
@@ -303,9 +424,9 @@ def cmd_run_python(args) -> int:
         return EXIT_TIME_LIMIT
     if result["status"] != "ok":
         return EXIT_SOLVER
-    if "infeasible" in (result["solve_status"] or ""):
+    if result["solve_status"] == "infeasible":  # re-established by the parent's own solve
         return EXIT_INFEASIBLE
-    if ver is not None and not ver["ok"]:
+    if result["solve_status"] == "unverified" or (ver is not None and not ver["ok"]):
         return EXIT_VERIFY_FAILED
     return EXIT_OK
 
@@ -330,6 +451,7 @@ def _names(text: str | None) -> list[str] | None:
 def cmd_bench_generate(args) -> int:
     from m3pdsl.bench.generate import generate_bench
 
+    _output_dir(args.out)
     try:
         manifest = generate_bench(
             args.out,
@@ -352,6 +474,7 @@ def cmd_bench_oracle(args) -> int:
 
     if not Path(args.dir).is_dir():
         raise _Usage(f"cannot read {args.dir}: no such folder")
+    _output(args.json, stdout=True, what="results")
     try:
         results = run_oracle(
             args.dir,
@@ -364,8 +487,10 @@ def cmd_bench_oracle(args) -> int:
     except (ValueError, FileNotFoundError) as err:
         raise _Usage(str(err)) from None
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
-    return EXIT_OK if report(results) else EXIT_MISSION_ERROR
+        _write(args.json, json.dumps(results, indent=2) + "\n")
+    # with `--json -` stdout carries the JSON alone; the table goes to stderr
+    log = print if args.json != "-" else lambda line: print(line, file=sys.stderr)
+    return EXIT_OK if report(results, log) else EXIT_MISSION_ERROR
 
 
 def cmd_eval(args) -> int:
@@ -378,6 +503,7 @@ def cmd_eval(args) -> int:
 
     if not Path(args.bench).is_dir():
         raise _Usage(f"cannot read {args.bench}: no such folder")
+    _output_dir(args.out)
     try:
         samples = load_samples(args.bench, args.split)
         examples = load_samples(args.bench, "sft")[: args.shots] if args.shots else []
@@ -417,6 +543,7 @@ def cmd_eval(args) -> int:
         )
         kw = dict(
             workers=args.workers,
+            memory=None if args.worker_memory is None else args.worker_memory << 20,
             time_limit=args.time_limit,
             timeout=args.timeout,
             limit=args.limit,
@@ -433,7 +560,7 @@ def cmd_eval(args) -> int:
         raise _Usage(str(err)) from None
     result["config"]["bench"] = str(args.bench)
     result["config"]["split"] = args.split
-    paths = write_report(result, args.out)
+    paths = write_report(result, args.out)  # a failed write: FileError, exit 2
     if args.json:
         print(json.dumps(result["metrics"], indent=2, default=str))
     else:
@@ -443,22 +570,22 @@ def cmd_eval(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from m3pdsl.evaluate.compare import compare, text
+    from m3pdsl.evaluate.compare import compare, text, validate
 
     docs = []
     for path in (args.a, args.b):
-        raw, _ = _read(path)
+        raw, name = _read(path, fileio.DOCUMENT_LIMIT, "evaluation")
         try:
-            docs.append(json.loads(raw))
-        except json.JSONDecodeError as err:
-            raise _Usage(f"{path}: not JSON ({err.msg}, line {err.lineno})") from None
+            docs.append(validate(fileio.load_json(raw, name), args.scope))
+        except ValueError as err:  # FileError included
+            msg = str(err)
+            raise _Usage(msg if msg.startswith(f"{name}:") else f"{name}: {msg}") from None
     try:
         result = compare(docs[0], docs[1], args.scope)
-    except (ValueError, KeyError, TypeError) as err:
-        what = err.args[0] if isinstance(err, ValueError) else f"no field {err}"
-        raise _Usage(f"cannot compare {args.a} and {args.b}: {what}") from None
+    except ValueError as err:
+        raise _Usage(f"cannot compare {args.a} and {args.b}: {err}") from None
     if args.json:
-        print(json.dumps(result, indent=2))
+        print(json.dumps(result, indent=2, allow_nan=False))
     else:
         print(text(result, (args.a, args.b)), end="")
     return EXIT_OK
@@ -534,16 +661,27 @@ def build_parser() -> argparse.ArgumentParser:
         "run-python",
         help="run a Python program in the paper's format in a sandbox",
         description="Run a program that calls the handbook's functions and CVXPY in a separate, "
-        "limited process (bubblewrap when it works here); report what it solved and, with "
-        "--mission, verify its plan against the mission.",
+        "limited process (bubblewrap; refused where it does not work, unless --isolation "
+        "rlimits); report what it solved and, with --mission, verify its plan against the "
+        "mission. The program's own claims are not trusted: an infeasible solve counts only when "
+        "the sandbox re-solves the program's model with HiGHS and finds it infeasible too.",
         epilog="exit status: 0 ran (and verified, with --mission), 1 the mission has errors, "
-        "2 bad usage, 3 the program's solve was infeasible, 4 time limit, "
-        "5 verification failed or not possible, 6 the program failed (error, memory, killed)",
+        "2 bad usage (or bubblewrap unavailable), 3 the program's solve was infeasible "
+        "(re-established), 4 time limit, 5 verification failed or not possible (an "
+        "infeasibility the sandbox could not re-establish included), 6 the program failed "
+        "(error, memory, killed, over a limit)",
     )
     p.add_argument("file", metavar="PROGRAM", help="Python program (.py), or - for stdin")
     p.add_argument("--mission", metavar="FILE", help="mission (.m3p) to verify the plan against")
     p.add_argument("--time-limit", type=float, default=60.0, metavar="S", help="seconds")
     p.add_argument("--memory", type=int, default=2048, metavar="MB", help="address space")
+    p.add_argument(
+        "--isolation",
+        choices=("bwrap", "rlimits"),
+        default="bwrap",
+        help="bwrap (default: namespaces, only the interpreter, venv and package visible) or "
+        "rlimits (weaker: no mount or PID namespace, Landlock where the kernel has it)",
+    )
     p.add_argument("--json", action="store_true", help="print the whole result as JSON")
     p.set_defaults(func=cmd_run_python)
 
@@ -611,6 +749,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shots", type=int, default=0, metavar="K", help="in-context examples (sft)")
     p.add_argument("--no-environment", action="store_true", help="leave the ENVIRONMENT block out")
     p.add_argument("--workers", type=int, default=2, help="scoring processes (default 2)")
+    p.add_argument(
+        "--worker-memory",
+        type=int,
+        default=None,
+        metavar="MB",
+        help="address-space limit of each scoring process (default 4096, at most the free "
+        "memory over the workers)",
+    )
     p.add_argument("--time-limit", type=float, default=30.0, metavar="S", help="per solve")
     p.add_argument(
         "--timeout", type=float, metavar="S", help="per scoring, wall clock (default 2*limit+30)"
@@ -678,7 +824,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except _Usage as err:
+    except (_Usage, fileio.FileError) as err:
         print(f"m3p: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -30,7 +30,10 @@ Files in the output folder, one JSON object per line (`datasets.load_dataset("js
 reads them; every field keeps one type across all rows): `grpo.jsonl`, `sft.jsonl` (its first 100
 rows again), `eval.jsonl`, `ood_obstacles.jsonl`, `ood_agents.jsonl`, `ood_spatial.jsonl`, and
 `manifest.json` (counts, seed, settings, per-family times, versions). Finished samples are
-appended to `progress.jsonl` as they come, so an interrupted run resumes where it stopped.
+appended to `progress.jsonl` as they come (each row fsynced; a row cut short by a kill is
+dropped on resume), so an interrupted run resumes where it stopped; the split files and the
+manifest are written atomically (`m3pdsl.fileio`): a kill at any moment leaves the old file or
+the whole new one.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from m3pdsl.bench.parallel import map_unordered
 from m3pdsl.bench.validate import environment_problems
 from m3pdsl.compiler import compile_text
 from m3pdsl.compiler.printer import mission_to_text
+from m3pdsl.fileio import FileError, atomic_open, iter_lines, open_regular, write_atomic
 from m3pdsl.grammar.printer import of_word
 from m3pdsl.ir import models as ir
 from m3pdsl.translate import mission_to_program
@@ -533,20 +537,71 @@ def _config(seed: int, time_limit: float, gap: float | None, sizes: dict) -> dic
 
 
 def _load_progress(path: Path, config: dict) -> dict[int, dict]:
+    """The rows an earlier run of the same `config` finished, by index: read a line at a time
+    (`fileio.iter_lines`, each line capped); a line that is not a finished row (one cut short
+    by a kill) is skipped. {} when there is no progress file or it is of another config."""
     if not path.exists():
         return {}
     done: dict[int, dict] = {}
-    with path.open() as fh:
-        lines = fh.read().splitlines()
-    if not lines or json.loads(lines[0]).get("config") != config:
-        return {}
-    for line in lines[1:]:
+    header = True
+    for _, line in iter_lines(path):
         try:
             row = json.loads(line)
-        except json.JSONDecodeError:  # a line cut short by an interruption
+        except (ValueError, RecursionError):  # a line cut short by an interruption
+            row = None
+        if header:
+            if not isinstance(row, dict) or row.get("config") != config:
+                return {}
+            header = False
             continue
-        done[row["index"]] = row
+        if (
+            isinstance(row, dict)
+            and isinstance(row.get("index"), int)
+            and isinstance(row.get("record"), dict)
+            and isinstance(row.get("timing"), dict)
+            and row.get("error") is None
+        ):
+            done[row["index"]] = row
     return done
+
+
+def _trim_torn_tail(path: Path) -> None:
+    """Cut `path` back to its last whole line: a run killed while appending a row leaves a
+    partial line, which the next run's rows must not be appended to."""
+    with path.open("rb+") as f:
+        end = f.seek(0, os.SEEK_END)
+        pos = end
+        while pos > 0:
+            start = max(0, pos - (1 << 16))
+            f.seek(start)
+            chunk = f.read(pos - start)
+            if pos == end and chunk.endswith(b"\n"):
+                return
+            cut = chunk.rfind(b"\n")
+            if cut >= 0:
+                f.truncate(start + cut + 1)
+                return
+            pos = start
+        f.truncate(0)
+
+
+def _open_append(path: Path):
+    """The progress file opened to append to, only if it is a regular file (`open_regular`)."""
+    open_regular(path).close()
+    try:
+        return path.open("a", encoding="utf-8")
+    except OSError as err:
+        raise FileError(f"cannot write {path}: {err.strerror}") from None
+
+
+def _append_row(fh, row: dict, path: Path) -> None:
+    """One finished row appended to the progress file, on disk before the next is made."""
+    try:
+        fh.write(json.dumps(row) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    except OSError as err:
+        raise FileError(f"cannot write {path}: {err.strerror}") from None
 
 
 def family_table(rows: list[dict], tasks: list[Task], plan: list[Task], workers: int) -> str:
@@ -650,26 +705,30 @@ def generate_bench(
     """Generate the bench (or the `limit` first samples of each split) into `out_dir`; the
     manifest it writes is returned. `sizes` overrides `build_plan`'s (grpo, eval, sft, ood)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise FileError(f"cannot write {out}: {err.strerror}") from None
     sizes = {"grpo": GRPO_SIZE, "eval": EVAL_SIZE, "sft": SFT_SIZE, "ood": OOD_SIZE} | (sizes or {})
     plan = build_plan(**sizes)
     tasks = select(plan, limit, families, splits)
     config = _config(seed, time_limit, gap, sizes)
     progress_path = out / "progress.jsonl"
     done = _load_progress(progress_path, config)
-    if not done:
-        progress_path.write_text(json.dumps({"config": config}) + "\n")
+    if done:
+        _trim_torn_tail(progress_path)
+    else:
+        write_atomic(progress_path, json.dumps({"config": config}) + "\n")
     todo = [t for t in tasks if t.index not in done]
     t0 = time.perf_counter()
     results: dict[int, dict] = {t.index: done[t.index] for t in tasks if t.index in done}
     if done:
         log(f"resuming: {len(results)} of {len(tasks)} samples already made")
-    with progress_path.open("a") as fh:
+    with _open_append(progress_path) as fh:
         for row in _run(todo, seed, time_limit, gap, workers, progress):
             results[row["index"]] = row
             if row["error"] is None:
-                fh.write(json.dumps(row) + "\n")
-                fh.flush()
+                _append_row(fh, row, progress_path)
     wall = time.perf_counter() - t0
     rows = [results[t.index] for t in tasks]
     failed = [r for r in rows if r["error"] is not None]
@@ -685,7 +744,7 @@ def generate_bench(
         if name != "sft" and name not in {t.split for t in tasks}:
             continue
         path = out / f"{name}.jsonl"
-        with path.open("w") as fh:
+        with atomic_open(path) as fh:  # the old file or the whole new one, never a torn one
             for rec in by_split.get(name, []):
                 fh.write(json.dumps(rec, sort_keys=True) + "\n")
         files[name] = path.name
@@ -721,7 +780,7 @@ def generate_bench(
         "versions": _versions(),
         "generated_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    write_atomic(out / "manifest.json", json.dumps(manifest, indent=2) + "\n")
     log(table)
     log(
         f"{len(good)} samples in {wall:.1f} s wall -> {out}"

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from m3pdsl.bench.generate import FAMILIES, FILES
 from m3pdsl.bench.parallel import map_unordered
+from m3pdsl.fileio import FileError, iter_lines
 
 ORACLE_TIME_LIMIT = 60.0
 
@@ -40,12 +41,16 @@ def load_samples(bench_dir: str | os.PathLike, split: str | None = None) -> list
             if split is not None:
                 raise FileNotFoundError(f"{path} does not exist")
             continue
-        with path.open() as fh:
-            for line in fh:
+        for n, line in iter_lines(path):  # a line at a time, each capped; only regular files
+            try:
                 rec = json.loads(line)
-                if rec["id"] not in seen:
-                    seen.add(rec["id"])
-                    out.append(rec)
+            except (ValueError, RecursionError):
+                raise FileError(f"{path}: line {n} is not JSON") from None
+            if not isinstance(rec, dict) or not isinstance(rec.get("id"), str):
+                raise FileError(f"{path}: line {n} is not a sample (no `id`)")
+            if rec["id"] not in seen:
+                seen.add(rec["id"])
+                out.append(rec)
     return out
 
 

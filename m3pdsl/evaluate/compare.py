@@ -28,15 +28,79 @@ from typing import Any
 SCOPES = ("single_modal", "multi_modal", "all")
 
 
-def _runs(doc: dict) -> list[dict]:
-    """(metrics, records) of each run of an evaluation document, as dicts."""
+def _sr(value: Any, where: str) -> None:
+    if value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{where}: `sr` is not a number")
+    try:
+        ok = math.isfinite(value) and 0.0 <= float(value) <= 100.0
+    except OverflowError:  # an integer too large for a float
+        ok = False
+    if not ok:
+        raise ValueError(f"{where}: `sr` {value!r:.40} is not a percentage (0 to 100)")
+
+
+def _record(r: Any, where: str, scope: str) -> None:
+    if not isinstance(r, dict):
+        raise ValueError(f"{where}: not a JSON object")
+    rid = r.get("id")
+    if isinstance(rid, bool) or not isinstance(rid, str | int):
+        raise ValueError(f"{where}: `id` is {'missing' if rid is None else 'not a name'}")
+    if isinstance(rid, int) and abs(rid) > 10**18:
+        raise ValueError(f"{where}: `id` is not a name")
+    if r.get("correct") is not None and not isinstance(r["correct"], bool):
+        raise ValueError(f"{where}: `correct` is not true or false")
+    if scope == "all":
+        return
+    modal, family = r.get("modal"), r.get("family")
+    if modal is not None and modal not in ("single", "multi"):
+        raise ValueError(f"{where}: `modal` is not single or multi")
+    if not modal and not isinstance(family, str):
+        raise ValueError(f"{where}: neither `modal` nor `family` says its modality")
+
+
+def _run(metrics: Any, records: Any, where: str, scope: str) -> dict:
+    if not isinstance(metrics, dict):
+        raise ValueError(f"{where}`metrics` is not a JSON object")
+    if not isinstance(records, list):
+        raise ValueError(f"{where}`records` is not a list")
+    group = metrics.get(scope)
+    if not isinstance(group, dict):
+        raise ValueError(f"{where}`metrics` has no `{scope}` figures")
+    _sr(group.get("sr"), f"{where}metrics.{scope}")
+    for k, r in enumerate(records):
+        _record(r, f"{where}record {k + 1}", scope)
+    return {"metrics": metrics, "records": records}
+
+
+def _runs(doc: Any, scope: str = "single_modal") -> list[dict]:
+    """(metrics, records) of each run of an evaluation document, as dicts, each checked to
+    hold what the comparison reads (ValueError, one line saying where, when not)."""
     if not isinstance(doc, dict):
         raise ValueError("not an evaluation document: it is not a JSON object")
-    if doc.get("runs"):
-        return [{"metrics": r["metrics"], "records": r["records"]} for r in doc["runs"]]
+    runs = doc.get("runs")
+    if runs:
+        if not isinstance(runs, list):
+            raise ValueError("not an evaluation document: `runs` is not a list")
+        out = []
+        for k, r in enumerate(runs):
+            if not isinstance(r, dict) or "metrics" not in r or "records" not in r:
+                raise ValueError(f"run {k + 1}: not a run (no metrics and records)")
+            out.append(_run(r["metrics"], r["records"], f"run {k + 1}: ", scope))
+        return out
     if "metrics" not in doc or "records" not in doc:
         raise ValueError("not an evaluation document: it has no metrics and records")
-    return [{"metrics": doc["metrics"], "records": doc["records"]}]
+    return [_run(doc["metrics"], doc["records"], "", scope)]
+
+
+def validate(doc: Any, scope: str = "single_modal") -> dict:
+    """`doc` if it is an evaluation document `compare` can read over `scope`, else ValueError
+    with one line saying where it is not (a run, a record, a field)."""
+    if scope not in SCOPES:
+        raise ValueError(f"scope {scope!r}: use one of {', '.join(SCOPES)}")
+    _runs(doc, scope)
+    return doc
 
 
 def _in_scope(record: dict, scope: str) -> bool:
@@ -57,7 +121,7 @@ def _pass_rates(runs: Sequence[dict], scope: str) -> dict[str, float]:
 
 
 def _side(runs: Sequence[dict], scope: str) -> dict[str, Any]:
-    srs = [run["metrics"][scope]["sr"] for run in runs]
+    srs = [run["metrics"][scope].get("sr") for run in runs]
     srs = [float(s) for s in srs if s is not None]
     if not srs:
         raise ValueError(f"the evaluation has no {scope.replace('_', '-')} samples")
@@ -74,7 +138,12 @@ def compare(a: dict, b: dict, scope: str = "single_modal") -> dict[str, Any]:
     module docstring. Raises ValueError when the two did not evaluate the same samples."""
     if scope not in SCOPES:
         raise ValueError(f"scope {scope!r}: use one of {', '.join(SCOPES)}")
-    runs_a, runs_b = _runs(a), _runs(b)
+    runs_a, runs_b = [], []
+    for side, doc, runs in (("A", a, runs_a), ("B", b, runs_b)):
+        try:
+            runs += _runs(doc, scope)
+        except ValueError as err:
+            raise ValueError(f"{side}: {err}") from None
     rates_a, rates_b = _pass_rates(runs_a, scope), _pass_rates(runs_b, scope)
     if set(rates_a) != set(rates_b):
         only_a, only_b = sorted(set(rates_a) - set(rates_b)), sorted(set(rates_b) - set(rates_a))
@@ -155,4 +224,4 @@ def text(result: dict[str, Any], names: tuple[str, str] = ("", "")) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["SCOPES", "compare", "text"]
+__all__ = ["SCOPES", "compare", "text", "validate"]

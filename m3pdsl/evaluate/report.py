@@ -80,7 +80,7 @@ def markdown(result) -> str:
         "",
         f"Answers retried once for a parse failure: {gen['retried']}; cut off by the token "
         f"limit: {gen['truncated']}; failed requests: {gen['errors']}; scorings stopped "
-        f"(timeout or crash): {gen['scoring_stopped']}.",
+        f"(timeout, memory or crash): {gen['scoring_stopped']}.",
     ]
     if cfg.get("grammar"):
         lines.append(f"Answers outside the grammar (grammar ignored): {gen['grammar_ignored']}.")
@@ -127,18 +127,25 @@ def bar_chart(result, out: str | os.PathLike) -> str:
 
 
 def write_report(result, out_dir: str | os.PathLike) -> dict[str, str]:
-    """results.json, results.md and per_family.png in `out_dir`; their paths."""
+    """results.json, results.md and per_family.png in `out_dir`; their paths. Each file is
+    written atomically (`m3pdsl.fileio`): a kill at any moment leaves the old file or the new
+    one; a write that fails is a `FileError`."""
+    from m3pdsl.fileio import FileError, write_atomic, write_with
+
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise FileError(f"cannot write {out}: {err.strerror}") from None
     data = result if isinstance(result, dict) else result.to_json()
     paths = {
         "json": str(out / RESULTS_JSON),
         "markdown": str(out / RESULTS_MD),
         "chart": str(out / PER_FAMILY_PNG),
     }
-    Path(paths["json"]).write_text(json.dumps(data, indent=2, default=str) + "\n")
-    Path(paths["markdown"]).write_text(markdown(data))
-    bar_chart(data, paths["chart"])
+    write_atomic(paths["json"], json.dumps(data, indent=2, default=str) + "\n")
+    write_atomic(paths["markdown"], markdown(data))
+    write_with(paths["chart"], lambda path: bar_chart(data, path))
     return paths
 
 
