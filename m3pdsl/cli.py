@@ -25,7 +25,6 @@ from pathlib import Path
 
 from m3pdsl import fileio
 from m3pdsl.compiler import run_front_end
-from m3pdsl.compiler.printer import mission_to_text
 from m3pdsl.diagnostics import render_all, to_json_obj
 from m3pdsl.grammar.printer import format_mission
 from m3pdsl.ir import models as ir
@@ -137,12 +136,8 @@ def cmd_check(args) -> int:
 
 def _format_source(source: str, name: str) -> tuple[str | None, object]:
     """Canonical text of a mission file, or of an IR JSON file; (None, result) when it has errors."""
-    if name.endswith(".json"):
-        try:
-            mission = ir.Mission.model_validate_json(source)
-        except ValueError as err:
-            raise _Usage(f"{name} is not a valid mission IR: {err}") from None
-        return mission_to_text(mission), None
+    # an IR `.json` goes through the same checks as text (`run_front_end_ir`: validated,
+    # printed, parsed back to the same IR), each diagnostic at its JSON path
     res = run_front_end(source, name)
     if res.tree is None:
         return None, res

@@ -103,6 +103,18 @@ SEGMENT_GROWTH = 1.5  # each refinement: segments, regions and steps times this
 _NO_PLAN_YET = (Status.INFEASIBLE, Status.TIME_LIMIT, Status.NO_PLAN)
 
 
+def backend_for(solver: str) -> str:
+    """The backend a solve takes when neither the caller nor the mission names one: the default
+    (`DEFAULT_BACKEND`), or the first backend that knows `solver` where the default does not
+    (`solve { solver scip }` alone runs through CVXPY, not into an unknown-solver error)."""
+    from m3pdsl.backends.registry import backend_names, get_backend
+
+    for name in (DEFAULT_BACKEND, *backend_names()):
+        if any(c.solver == solver for c in get_backend(name).known_solvers()):
+            return name
+    return DEFAULT_BACKEND
+
+
 def mission_time_limit(time_limit, settings: ir.SolveSettings | None = None) -> float | None:
     """The seconds a mission's solve runs under: `time_limit` if given, else the mission's
     `solve { time_limit }`, else `DEFAULT_TIME_LIMIT`; None (no limit) for `"none"`."""
@@ -141,8 +153,8 @@ def solve_mission(
     one at a time in the mission's order, each taking the interfaces the earlier ones chose as
     fixed (the paper's dataset composition and Expert-MIP baseline)."""
     settings = mission.solve or ir.SolveSettings()
-    backend = backend or settings.backend or DEFAULT_BACKEND
     solver = solver or settings.solver or DEFAULT_SOLVER
+    backend = backend or settings.backend or backend_for(solver)
     limit = mission_time_limit(time_limit, settings)
     gap = gap if gap is not None else settings.gap
     threads = threads if threads is not None else settings.threads
@@ -359,7 +371,9 @@ def _solve_once(
             deadline=None if time_limit is None else t0 + time_limit,
         )
     except OutOfTime as e:
-        out = MissionSolution(Status.TIME_LIMIT, str(e), None, times={"regions": time.perf_counter() - t0})
+        out = MissionSolution(
+            Status.TIME_LIMIT, str(e), None, times={"regions": time.perf_counter() - t0}
+        )
         out.explanation = str(e)
         return out
     t1 = time.perf_counter()

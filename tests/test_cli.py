@@ -106,8 +106,9 @@ def test_fmt_bad_ir_json(tmp_path):
     f = tmp_path / "m.json"
     f.write_text('{"workspace": 3}')
     proc = run("fmt", str(f))
-    assert proc.returncode == 2
-    assert "not a valid mission IR" in proc.stderr
+    assert proc.returncode == 1
+    assert "E311" in proc.stderr and "workspace" in proc.stderr
+    assert proc.stdout == ""
 
 
 def test_schema(tmp_path):

@@ -33,6 +33,7 @@ from m3pdsl.backends.capabilities import (
 )
 from m3pdsl.backends.result import LicenseLimitError
 from m3pdsl.model import FlatModel, Sense
+from m3pdsl.model.flat import ModelError
 
 Inspect = Callable[[Any, bool], tuple[str, Outcome | None, float | None, float | None]]
 """(raw results, is_mip) -> (solver's status text, outcome or None, raw objective, raw bound)."""
@@ -107,6 +108,20 @@ def _finite(v: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return f if np.isfinite(f) else None
+
+
+def _first_line(exc: BaseException, limit: int = 200) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _finite_point(value: Any) -> np.ndarray | None:
+    """The solver's point as a float vector, or None when it is not finite (no usable point)."""
+    try:
+        x = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    return x if np.all(np.isfinite(x)) else None
 
 
 def _inspect_highs(
@@ -478,6 +493,23 @@ class CvxpyBackend(Backend):
         return cp.Problem(objective, constraints), x
 
     def solve_model(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
+        started = time.perf_counter()
+        try:
+            return self._solve(model, solver, options)
+        except (LicenseLimitError, ModelError):
+            raise  # a request to refuse (license size, a non-convex objective), not an outcome
+        except Exception as exc:  # CVXPY or a solver that raises: an outcome, never a traceback
+            return RawSolve(
+                Outcome.ERROR,
+                None,
+                None,
+                "",
+                0.0,
+                time.perf_counter() - started,
+                f"CVXPY raised {type(exc).__name__}: {_first_line(exc)}",
+            )
+
+    def _solve(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
         from cvxpy.error import SolverError as CvxpySolverError
 
         adapter = self._all()[solver]
@@ -492,7 +524,8 @@ class CvxpyBackend(Backend):
                 data, chain, inverse = problem.get_problem_data(
                     layer, ignore_dpp=True, solver_opts=opts
                 )
-            except CvxpySolverError as exc:
+            except (CvxpySolverError, ValueError, ArithmeticError) as exc:
+                # CVXPY refuses data it cannot canonicalize (NaN, coefficients that overflow)
                 return RawSolve(
                     Outcome.ERROR,
                     None,
@@ -524,8 +557,11 @@ class CvxpyBackend(Backend):
             unpack_error = ""
             try:
                 problem.unpack_results(raw, chain, inverse)
-            except CvxpySolverError as exc:
-                unpack_error = str(exc)
+            except Exception as exc:
+                # a solver that returns no usable point: CVXPY's SolverError, or its ValueError
+                # "Cannot unpack invalid solution" (HiGHS on a big-M of 1e300); an outcome, not
+                # a traceback
+                unpack_error = f"{type(exc).__name__}: {_first_line(exc)}"
         raw_dict = raw if isinstance(raw, dict) else {}
         status_text, outcome, raw_obj, raw_bound = adapter.inspect(raw_dict, is_mip)
         cvx_status = str(problem.status) if problem.status is not None else "solver_error"
@@ -537,15 +573,21 @@ class CvxpyBackend(Backend):
                 and solve_time >= 0.95 * options.time_limit
             ):
                 outcome = Outcome.TIME_LIMIT
-        xv = None if x.value is None else np.asarray(x.value, dtype=float).reshape(-1)
+        xv = None
+        if x.value is not None:
+            xv = _finite_point(x.value)
+            if xv is None:
+                unpack_error = "the solver's point is not finite"
+        if unpack_error and outcome is Outcome.OPTIMAL:
+            outcome = Outcome.ERROR  # "optimal", but with no point to read
         bound = None
         if xv is not None and raw_obj is not None and raw_bound is not None:
             f = model.objective_value(xv)
             sign = 1.0 if model.sense is Sense.MINIMIZE else -1.0
             bound = f + sign * (raw_bound - raw_obj)
         detail = f"CVXPY status {cvx_status}"
-        if unpack_error and xv is None and outcome is Outcome.ERROR:
-            detail += f" ({unpack_error})"
+        if unpack_error:
+            detail += f" (no usable point: {unpack_error})"
         return RawSolve(
             outcome, xv, bound, status_text, solve_time, time.perf_counter() - t_start, detail
         )

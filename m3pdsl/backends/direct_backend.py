@@ -103,6 +103,12 @@ def _implied_rows_dropped(arr: ModelArrays) -> tuple[sp.csr_matrix, np.ndarray, 
     return A[keep], arr.row_lb[keep], arr.row_ub[keep]
 
 
+def _finite_point(values, n: int) -> np.ndarray | None:
+    """A solver's point as n floats, or None when it is not (no usable point)."""
+    x = np.asarray(values, float).reshape(-1)
+    return x if x.size == n and np.all(np.isfinite(x)) else None
+
+
 class DirectBackend(Backend):
     """Solves a flat model through the solvers' own Python APIs (see the module docstring)."""
 
@@ -196,17 +202,20 @@ class DirectBackend(Backend):
         outcome = HIGHS_STATUS.get(key, Outcome.ERROR)
         info = h.getInfo()
         x = None
+        detail = f"HiGHS {status}"
         if int(info.primal_solution_status) == 2:  # kSolutionStatusFeasible
-            x = np.asarray(h.getSolution().col_value, float)
+            x = _finite_point(h.getSolution().col_value, n)
+            if x is None:
+                detail += "; no usable point: the solver's point is not finite"
+                if outcome is Outcome.OPTIMAL:
+                    outcome = Outcome.ERROR
         bound = None
         if is_mip and x is not None:
             raw_bound = float(info.mip_dual_bound)
             if np.isfinite(raw_bound) and abs(raw_bound) < inf:
                 sign = 1.0 if arr.sense is Sense.MINIMIZE else -1.0
                 bound = sign * raw_bound
-        return RawSolve(
-            outcome, x, bound, key, solve_time, time.perf_counter() - started, f"HiGHS {status}"
-        )
+        return RawSolve(outcome, x, bound, key, solve_time, time.perf_counter() - started, detail)
 
     @staticmethod
     def _clarabel(model: FlatModel, arr: ModelArrays, o: SolveOptions, started: float) -> RawSolve:
@@ -261,10 +270,12 @@ class DirectBackend(Backend):
         key = str(sol.status).rsplit(".", 1)[-1]
         outcome = _CLARABEL_STATUS.get(key, Outcome.ERROR)
         x = None
+        detail = f"Clarabel {key}"
         if outcome is Outcome.OPTIMAL and len(sol.x) == m:
             x = np.empty(n)
             x[free] = np.asarray(sol.x, float)
             x[fixed] = xf
-        return RawSolve(
-            outcome, x, None, key, solve_time, time.perf_counter() - started, f"Clarabel {key}"
-        )
+            x = _finite_point(x, n)
+            if x is None:
+                outcome, detail = Outcome.ERROR, detail + "; no usable point: it is not finite"
+        return RawSolve(outcome, x, None, key, solve_time, time.perf_counter() - started, detail)

@@ -33,8 +33,9 @@ from m3pdsl.backends.capabilities import (
     SolverCapabilities,
     is_gurobi_size_error,
 )
-from m3pdsl.backends.result import LicenseLimitError
+from m3pdsl.backends.result import LicenseLimitError, SolverError
 from m3pdsl.model import FlatModel, Sense, VarKind
+from m3pdsl.model.flat import ModelError
 
 _KNOWN = (
     SolverCapabilities(
@@ -216,6 +217,24 @@ class PyomoBackend(Backend):
         return m, xs
 
     def solve_model(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
+        started = time.perf_counter()
+        try:
+            return self._solve(model, solver, options)
+        except (SolverError, ModelError):
+            raise  # a request to refuse (license size, a non-convex objective), not an outcome
+        except Exception as exc:  # Pyomo or a solver that raises: an outcome, never a traceback
+            text = str(exc).splitlines()[0][:200] if str(exc) else ""
+            return RawSolve(
+                Outcome.ERROR,
+                None,
+                None,
+                "",
+                0.0,
+                time.perf_counter() - started,
+                f"Pyomo raised {type(exc).__name__}: {text}",
+            )
+
+    def _solve(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
         from pyomo.contrib.solver.common.factory import SolverFactory
         from pyomo.contrib.solver.common.results import SolutionStatus
 
@@ -269,14 +288,21 @@ class PyomoBackend(Backend):
         tc = res.termination_condition
         outcome = _termination_map().get(tc, Outcome.ERROR)
         x = None
+        detail = ""
         if res.solution_status in (SolutionStatus.feasible, SolutionStatus.optimal):
             x = self._primal(model, res, xs)
+            if not np.all(np.isfinite(x)):
+                x, detail = None, "no usable point: the solver's point is not finite"
+                if outcome is Outcome.OPTIMAL:
+                    outcome = Outcome.ERROR
         bound = None
         if x is not None and model.has_integers and res.objective_bound is not None:
             b = float(res.objective_bound)
             bound = b if np.isfinite(b) else None
         status_text = f"{tc.name}/{res.solution_status.name}"
-        return RawSolve(outcome, x, bound, status_text, solve_time, time.perf_counter() - t_start)
+        return RawSolve(
+            outcome, x, bound, status_text, solve_time, time.perf_counter() - t_start, detail
+        )
 
     @staticmethod
     def _primal(model: FlatModel, res: Any, xs: list[Any]) -> np.ndarray:

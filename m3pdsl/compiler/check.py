@@ -17,6 +17,7 @@ from m3pdsl.compiler import catalog
 from m3pdsl.compiler.catalog import Kind, ParamSpec
 from m3pdsl.diagnostics import Diagnostic, Severity, Span
 from m3pdsl.geometry import shapes
+from m3pdsl.geometry.regions import MAX_COVER_CELLS, cover_cells
 from m3pdsl.grammar import ast
 from m3pdsl.grammar.parser import RESERVED_FOR_AGENTS_AND_POINTS, RESERVED_FOR_OBSTACLES
 from m3pdsl.grammar.printer import of_word
@@ -39,6 +40,11 @@ def _did_you_mean(word: str, options, what: str) -> str:
     return f"{what}: {listing}"
 
 
+def _num(x: float) -> str:
+    """A number as mission text writes it: integers in full, others in short form."""
+    return str(int(x)) if x == int(x) and abs(x) < 1e15 else f"{x:g}"
+
+
 def _fmt(v) -> str:
     return "(" + ", ".join(f"{x:g}" for x in v) + ")"
 
@@ -59,6 +65,7 @@ class _AgentInfo:
     value_spans: dict = field(default_factory=dict)  # key -> span of the value
     instructions: list = field(default_factory=list)
     unchecked: bool = False  # reported as a whole (a planar agent in 3D); skip follow-on checks
+    styles: int = 0  # spatial instructions so far, `then` chains counted style by style
 
 
 class _UnionFind:
@@ -82,6 +89,94 @@ class _UnionFind:
             self.parent[ra] = rb
 
 
+def _rows(n: float) -> str:
+    """A row count the way a person reads it: 466k, 6.4M."""
+    if n >= 1e9:
+        return f"{n:.2g}"
+    if n >= 1e6:
+        return f"{n / 1e6:.3g}M"
+    if n >= 1e3:
+        return f"{n / 1e3:.3g}k"
+    return f"{n:.0f}"
+
+
+@dataclass
+class _Factor:
+    """A value an agent's share of the model grows with (or shrinks with, `inverse`)."""
+
+    key: str
+    text: str  # how the message names it
+    value: float
+    default: float  # what the lowering takes when the mission is silent
+    term_rows: float  # rows of the part of the model it multiplies
+    span: Span | None
+    given: bool  # written in the mission (else the lowering's choice)
+    inverse: bool = False
+    offset: int = 0  # the value as written is `value + offset` (samples: one more point)
+    hint: str | None = None  # the fix, `{key}` and `{n}` filled in
+
+    @property
+    def ratio(self) -> float:
+        if self.default <= 0 or self.value <= 0:
+            return 1.0
+        return self.default / self.value if self.inverse else self.value / self.default
+
+    def fix(self, excess: float) -> str:
+        """What value of it would bring the model within the limit (the others unchanged)."""
+        share = (self.term_rows - excess) / self.term_rows if self.term_rows > 0 else 0.0
+        if share <= 0:
+            return f"lower `{self.key}` and the other values the model grows with"
+        if self.inverse:
+            n, template = f"{self.value / share:.3g}", "use `{key} {n}` or more"
+        else:
+            n = str(max(1, math.floor(self.value * share) + self.offset))
+            template = "use `{key} {n}` or less"
+        return (self.hint or template).format(key=self.key, n=n)
+
+
+@dataclass
+class _Part:
+    label: str
+    rows: float
+    factors: list[_Factor]
+    span: Span
+
+
+_COUNT_LIMITS = (
+    (
+        (ast.ObstacleDecl,),
+        catalog.MAX_OBSTACLES,
+        "obstacles",
+        "each adds two safe regions that are computed against all the others, and is checked "
+        "against every point",
+    ),
+    (
+        (ast.ObjectDecl,),
+        catalog.MAX_OBJECTS,
+        "objects",
+        "each adds safe regions and candidate contacts",
+    ),
+    (
+        (ast.AgentDecl,),
+        catalog.MAX_AGENTS,
+        "agents",
+        "every agent adds its own motion to the one model",
+    ),
+    (
+        (ast.PointDecl,),
+        catalog.MAX_POINTS,
+        "points",
+        "each is checked against every obstacle",
+    ),
+    (
+        (ast.Coupling, ast.Distance),
+        catalog.MAX_RELATIONS,
+        "couplings and distance bounds",
+        "each is checked against every coupled quantity",
+    ),
+)
+
+
 class Checker:
     def __init__(self, mission: ast.Mission):
         self.mission = mission
@@ -101,6 +196,7 @@ class Checker:
         self.attempted: set[str] = set()  # quantities a coupling tried to set, valid or not
         self.coupling_spans: dict[str, Span] = {}
         self.bad_names: set[str] = set()  # reserved words used as names (E208)
+        self.setting_spans: dict[tuple[str, str], Span] = {}  # (block, key) -> value span
 
     # -- reporting ---------------------------------------------------------------------------
     def error(self, code: str, message: str, span: Span | None, hint: str | None = None) -> None:
@@ -122,6 +218,23 @@ class Checker:
             return None
         return n.value
 
+    def coordinate(self, n: ast.Num, what: str) -> float | None:
+        """A finite number within the coordinate range (E309), checked before any geometry."""
+        x = self.number(n, what)
+        if x is None:
+            return None
+        if abs(x) > catalog.COORDINATE_LIMIT:
+            self.error(
+                "E309",
+                f"{what} is {x:g}, beyond the coordinate range "
+                f"[-{catalog.COORDINATE_LIMIT:g}, {catalog.COORDINATE_LIMIT:g}]",
+                n.span,
+                "coordinates and lengths this large leave the solvers' tolerances nothing to "
+                "work with: scale the mission to smaller units",
+            )
+            return None
+        return x
+
     def vector(self, v: ast.Vec, what: str, dim: int | None = None) -> tuple[float, ...] | None:
         want = self.dim if dim is None else dim
         if len(v.items) != want:
@@ -132,8 +245,51 @@ class Checker:
                 f"write {want} coordinates, e.g. `{_fmt([0.0] * want)}`",
             )
             return None
-        vals = [self.number(n, what) for n in v.items]
+        vals = [self.coordinate(n, what) for n in v.items]
         return None if any(x is None for x in vals) else tuple(vals)
+
+    def min_length(self) -> float:
+        """The shortest length the solvers can tell from nothing in this workspace (E307)."""
+        extent = max(
+            (b - a for a, b in zip(self.ws_lower, self.ws_upper, strict=True)), default=1.0
+        )
+        return max(catalog.MIN_LENGTH_SHARE * extent, catalog.MIN_LENGTH)
+
+    def in_range(self, spec: ParamSpec, x: float, span: Span, what: str) -> bool:
+        """`x` within the spec's maximum (E306) and, for a length, the coordinate range (E309)
+        and the finest length the solvers resolve (E307); its minimum is checked before."""
+        if spec.maximum is not None and x > spec.maximum:
+            self.error(
+                "E306",
+                f"{what} is {_num(x)}, over the largest value {_num(spec.maximum)}: {spec.why}",
+                span,
+                f"use `{spec.key} {_num(spec.maximum)}` or less",
+            )
+            return False
+        if not spec.length:
+            return True
+        if x > catalog.COORDINATE_LIMIT:
+            self.error(
+                "E309",
+                f"{what} is {x:g}, beyond the coordinate range (at most "
+                f"{catalog.COORDINATE_LIMIT:g})",
+                span,
+                "lengths this large leave the solvers' tolerances nothing to work with: scale "
+                "the mission to smaller units",
+            )
+            return False
+        floor = self.min_length()
+        if x < floor:
+            self.error(
+                "E307",
+                f"{what} is {x:g}, finer than the solvers can tell from nothing in this "
+                f"workspace (at least {floor:.3g}: {catalog.MIN_LENGTH_SHARE:g} of its largest "
+                f"extent, and no less than {catalog.MIN_LENGTH:g})",
+                span,
+                f"use `{spec.key} {floor:.3g}` or more",
+            )
+            return False
+        return True
 
     def in_free_space(self, p: tuple[float, ...], what: str, span: Span) -> None:
         """A fixed point must lie in the workspace and outside every obstacle."""
@@ -166,6 +322,8 @@ class Checker:
         by_kind: dict[type, list] = defaultdict(list)
         for s in stmts:
             by_kind[type(s)].append(s)
+        if not self.check_counts(by_kind):
+            return None
 
         workspace = self.check_workspace(by_kind[ast.Workspace])
         self.declare_names(stmts)
@@ -198,6 +356,8 @@ class Checker:
                 "declare one, e.g. `agent drone : uav { start (0, 0) goal (1, 1) }`",
             )
         self.check_unused_points()
+        if not self.failed and workspace is not None:
+            self.check_model_size(settings.get("discretize"))
         if self.failed or workspace is None:
             return None
         return ir.Mission(
@@ -212,6 +372,280 @@ class Checker:
             discretization=settings.get("discretize"),
             solve=settings.get("solve"),
         )
+
+    # sizes -------------------------------------------------------------------------------------
+    def check_counts(self, by_kind: dict[type, list]) -> bool:
+        """Declarations within the counts one mission may have (E308); False stops the check
+        (a mission this large is generated, and checking it all would take long itself)."""
+        ok = True
+        for kinds, cap, what, why in _COUNT_LIMITS:
+            found = sorted((s for k in kinds for s in by_kind[k]), key=lambda s: s.span.start)
+            if len(found) > cap:
+                self.error(
+                    "E308",
+                    f"the mission has {len(found)} {what}, more than the {cap} one mission may "
+                    f"have: {why}",
+                    found[cap].span,
+                    f"keep at most {cap} {what} (this is the first one over)",
+                )
+                ok = False
+        return ok
+
+    def check_model_size(self, disc: ir.Discretization | None) -> None:
+        """The model the lowering would build, estimated from the mission (0.6 to 2.5 times the
+        rows the lowering builds, on the corpus), within `MAX_MODEL_ROWS` (E308). The diagnostic
+        names the value that makes it large, the memory it would take and what fits."""
+        self.check_region_work(disc)
+        parts = self.model_parts(disc)
+        total = sum(p.rows for p in parts)
+        if total <= catalog.MAX_MODEL_ROWS:
+            return
+        part = max(parts, key=lambda p: p.rows)
+        factor = max(
+            [f for f in part.factors if f.given and f.ratio > 1] or part.factors,
+            key=lambda f: f.ratio,
+        )
+        excess = total - catalog.MAX_MODEL_ROWS
+        overall = f" ({_rows(total)} in all)" if len(parts) > 1 else ""
+        gib = catalog.MODEL_MEMORY_BYTES / (1 << 30)
+        kib = catalog.BYTES_PER_ROW / 1024
+        self.error(
+            "E308",
+            f"{part.label} with {factor.text} needs a model of about {_rows(part.rows)} rows"
+            f"{overall}, over the {_rows(catalog.MAX_MODEL_ROWS)} rows one solve may hold here "
+            f"({gib:g} GiB at about {kib:g} KiB a row, measured with the heaviest backend)",
+            factor.span or part.span,
+            factor.fix(excess),
+        )
+
+    def check_region_work(self, disc: ir.Discretization | None) -> None:
+        """IRIS's safe regions, each grown against every obstacle, within
+        `MAX_REGION_SECONDS` of estimated work (E308); the exact cover of a box world is not
+        IRIS and costs little."""
+        blocked = [*self.obstacle_shapes.values(), *self.object_shapes.values()]
+        moving = [i for i in self.agents.values() if i.modality != "fingers"]
+        if not blocked or not (moving or self.points):
+            return
+        given = disc.regions if disc is not None else None
+        n_regions = given or catalog.default_region_count(
+            len(self.obstacle_shapes), len(self.object_shapes)
+        )
+        # as `lower.region_source` chooses: the exact cover for a box world whose grid fits
+        iris = (
+            given is not None
+            or not all(map(shapes.is_axis_box, blocked))
+            or cover_cells(self.ws_lower, self.ws_upper, blocked) > MAX_COVER_CELLS
+        )
+        pairs = n_regions * len(blocked) if iris else 0
+        if any(i.modality == "gripper" for i in moving):  # a holding chain's own regions
+            pairs += catalog.default_region_count(len(self.obstacle_shapes), 0) * len(
+                self.obstacle_shapes
+            )
+        seconds = pairs * catalog.IRIS_SECONDS_PER_PAIR
+        if seconds <= catalog.MAX_REGION_SECONDS:
+            return
+        most = int(catalog.MAX_REGION_SECONDS / catalog.IRIS_SECONDS_PER_PAIR / len(blocked))
+        span = self.setting_spans.get(("discretize", "regions"))
+        self.error(
+            "E308",
+            f"IRIS would grow {n_regions} safe regions against {len(blocked)} obstacles and "
+            f"objects, about {seconds:,.0f} s of work here ({catalog.IRIS_SECONDS_PER_PAIR * 1e3:g}"
+            f" ms a region and obstacle), over the {catalog.MAX_REGION_SECONDS:g} s the regions "
+            "of one mission may take",
+            span or next(d.span for d in self.decls.values() if d.kind == "obstacle"),
+            f"give `discretize {{ regions {max(1, most)} }}` or fewer, or fewer obstacles"
+            + (
+                f" (these boxes cut more than the {MAX_COVER_CELLS:,} cells the exact cover of a "
+                "box world may have)"
+                if given is None and all(map(shapes.is_axis_box, blocked))
+                else " (a world of boxes with no `regions` gets an exact cover instead, which is "
+                "fast)"
+            ),
+        )
+
+    def model_parts(self, disc: ir.Discretization | None) -> list[_Part]:
+        """Each agent's share of the model's rows, with the values it grows with."""
+        n_blocked = len(self.obstacle_shapes) + len(self.object_shapes)
+        given_r = disc.regions if disc is not None else None
+        regions_default = catalog.default_region_count(
+            len(self.obstacle_shapes), len(self.object_shapes)
+        )
+        n_regions = given_r or regions_default
+        # the regions UAVs move through: the lowering splits them at each style's boxes
+        split = {
+            (st.kind, st.obstacle, st.side)
+            for info in self.agents.values()
+            if info.modality == "uav"
+            for seq in info.instructions
+            for st, _ in seq
+        }
+        uav_regions = n_regions + sum(catalog.REGIONS_PER_STYLE[k] for k, _, _ in split)
+
+        def regions(term_rows: float) -> _Factor:
+            if given_r is not None:
+                return _Factor(
+                    "regions",
+                    f"`regions {given_r}`",
+                    given_r,
+                    regions_default,
+                    term_rows,
+                    self.setting_spans.get(("discretize", "regions")),
+                    True,
+                )
+            return _Factor(
+                "regions",
+                f"the {n_regions} safe regions of {n_blocked} obstacles and objects "
+                "(two each, and four)",
+                n_regions,
+                4,
+                term_rows,
+                None,
+                False,
+                hint="give `discretize {{ regions {n} }}` or fewer",
+            )
+
+        parts: list[_Part] = []
+        for name, info in self.agents.items():
+            if info.unchecked:
+                continue
+            v, spans = info.values, info.value_spans
+            label = f"{info.modality} `{name}`"
+            factors: list[_Factor] = []
+            rows = 0.0
+            if info.modality == "uav":
+                styles = [(st.kind, st.times) for seq in info.instructions for st, _ in seq]
+                default = catalog.default_segment_count(styles)
+                segments = v.get("segments") or default
+                rows = segments * uav_regions * catalog.ROWS_PER_SEGMENT_REGION[self.dim]
+                if "segments" in v:
+                    factors.append(
+                        _Factor(
+                            "segments",
+                            f"`segments {segments}`",
+                            segments,
+                            default,
+                            rows,
+                            spans.get("segments"),
+                            True,
+                        )
+                    )
+                else:
+                    factors.append(
+                        _Factor(
+                            "segments",
+                            f"the {segments} segments its instructions need",
+                            segments,
+                            6,
+                            rows,
+                            None,
+                            False,
+                            hint="give `segments {n}` or fewer, or lower the instructions' `times`",
+                        )
+                    )
+                factors.append(regions(rows))
+            if info.modality in ("arm", "gripper") and v.get("links"):
+                n_links = len(v["links"])
+                samples = catalog.DEFAULT_SAMPLES if v.get("samples") is None else v["samples"]
+                facets = v.get("facets") or catalog.DEFAULT_FACETS
+                sample_rows = n_links * (samples + 1) * n_regions * catalog.ROWS_PER_SAMPLE_REGION
+                facet_rows = n_links * facets * catalog.ROWS_PER_FACET
+                rows += sample_rows + facet_rows
+                factors.append(
+                    _Factor(
+                        "samples",
+                        f"`samples {samples}` on {n_links} links",
+                        samples + 1,
+                        catalog.DEFAULT_SAMPLES + 1,
+                        sample_rows,
+                        spans.get("samples"),
+                        "samples" in v,
+                        offset=-1,
+                    )
+                )
+                factors.append(
+                    _Factor(
+                        "facets",
+                        f"`facets {facets}` on {n_links} links",
+                        facets,
+                        catalog.DEFAULT_FACETS,
+                        facet_rows,
+                        spans.get("facets"),
+                        "facets" in v,
+                    )
+                )
+                factors.append(regions(sample_rows))
+            if info.modality in ("fingers", "gripper") and v.get("object") in self.object_shapes:
+                shape = self.object_shapes[v["object"]]
+                perimeter = shapes.perimeter(shape)
+                count = v.get("count") or catalog.DEFAULT_COUNT
+                resolution = v.get("resolution") or perimeter / catalog.DEFAULT_CONTACTS
+                candidates = perimeter / resolution + len(shape.vertices)
+                grasp_rows = candidates * (catalog.ROWS_PER_CANDIDATE + 2 * count)
+                rows += grasp_rows
+                factors.append(
+                    _Factor(
+                        "resolution",
+                        f"`resolution {resolution:g}` (about {candidates:,.0f} candidate "
+                        f"contacts on `{v['object']}`)",
+                        resolution,
+                        perimeter / catalog.DEFAULT_CONTACTS,
+                        grasp_rows,
+                        spans.get("resolution"),
+                        "resolution" in v,
+                        inverse=True,
+                    )
+                )
+                factors.append(
+                    _Factor(
+                        "count",
+                        f"`count {count}`",
+                        count,
+                        catalog.DEFAULT_COUNT,
+                        grasp_rows,
+                        spans.get("count"),
+                        "count" in v,
+                    )
+                )
+            if info.modality == "biped":
+                step = v.get("step_length") or 1.5
+                far = self.walk_distance(name)
+                default = catalog.default_step_count(far, step)
+                steps = v.get("steps") or default
+                rows = steps * n_regions * catalog.ROWS_PER_STEP_REGION
+                if "steps" in v:
+                    factors.append(
+                        _Factor(
+                            "steps", f"`steps {steps}`", steps, 20, rows, spans.get("steps"), True
+                        )
+                    )
+                else:
+                    factors.append(
+                        _Factor(
+                            "step_length",
+                            f"`step_length {step:g}` over a walk of {far:.3g} ({steps} footsteps)",
+                            step,
+                            far / 8,
+                            rows,
+                            spans.get("step_length"),
+                            "step_length" in v,
+                            inverse=True,
+                        )
+                    )
+                factors.append(regions(rows))
+            if factors:
+                parts.append(_Part(label, rows, factors, info.decl.name.span))
+        return parts
+
+    def walk_distance(self, name: str) -> float:
+        """How far a biped walks: from between its feet to its goal where both are fixed, else
+        across the workspace."""
+        left, right = self.fixed_value(f"{name}.left"), self.fixed_value(f"{name}.right")
+        goal = self.fixed_value(f"{name}.goal")
+        feet = [p for p in (left, right) if p is not None]
+        if feet and goal is not None:
+            mid = [sum(c) / len(feet) for c in zip(*feet, strict=True)]
+            return math.dist(mid, goal)
+        return math.dist(self.ws_lower, self.ws_upper)
 
     # workspace ---------------------------------------------------------------------------------
     def check_workspace(self, found: list[ast.Workspace]) -> ir.Workspace | None:
@@ -245,10 +679,20 @@ class Checker:
         lo, hi = [], []
         ok = True
         for iv in ws.intervals:
-            a, b = self.number(iv.low, "a bound"), self.number(iv.high, "a bound")
+            a, b = self.coordinate(iv.low, "a bound"), self.coordinate(iv.high, "a bound")
             if a is None or b is None:
                 ok = False
                 continue
+            if a < b < a + catalog.MIN_WORKSPACE_WIDTH:
+                self.error(
+                    "E307",
+                    f"the interval [{a:g}, {b:g}] is {b - a:.3g} wide, narrower than "
+                    f"{catalog.MIN_WORKSPACE_WIDTH:g}: the solvers' tolerances (about 1e-6) "
+                    "would be a large share of it",
+                    iv.span,
+                    "scale the mission to smaller units",
+                )
+                ok = False
             if not a < b:
                 self.error(
                     "E401",
@@ -336,6 +780,16 @@ class Checker:
                 f"{what} is a polygon, but polygons are planar and the workspace is {self.dim}D",
                 shape.span,
                 "use `box (x0, y0, z0) .. (x1, y1, z1)` in a 3D workspace",
+            )
+            return None, None
+        if len(shape.vertices) > catalog.MAX_POLYGON_VERTICES:
+            self.error(
+                "E308",
+                f"{what} has {len(shape.vertices)} vertices, more than the "
+                f"{catalog.MAX_POLYGON_VERTICES} a polygon may have: each is a face in every "
+                "safe region's and every contact's rows",
+                shape.span,
+                f"approximate it with at most {catalog.MAX_POLYGON_VERTICES} vertices",
             )
             return None, None
         verts = [self.vector(v, f"a vertex of {what}", 2) for v in shape.vertices]
@@ -573,7 +1027,7 @@ class Checker:
                         lhs_kind=self.decl_modality(agent),
                         lhs_q=spec.key,
                     )
-                return ir.Ref(name=v.name.text, quantity=v.attr.text if v.attr else None)
+                return self.ir_ref(v)
             wrong(catalog.KIND_TEXT[Kind.POINT])
             return None
         if spec.kind in (Kind.INT, Kind.FLOAT):
@@ -592,6 +1046,15 @@ class Checker:
             if x is None:
                 return None
             if spec.kind is Kind.INT:
+                if abs(x) > ir.INT_LIMIT:
+                    self.error(
+                        "E306",
+                        f"{what} is {x:g}, over the largest integer mission text holds exactly "
+                        f"({ir.INT_LIMIT})",
+                        v.span,
+                        f"write a count of sensible size, e.g. `{spec.key} {_EXAMPLE[Kind.INT]}`",
+                    )
+                    return None
                 if x != int(x):
                     self.error(
                         "E303",
@@ -600,8 +1063,8 @@ class Checker:
                         f"write `{spec.key} {max(int(spec.minimum or 0), round(x))}`",
                     )
                     return None
-                return int(x) if ranged(x) else None
-            return x if ranged(x) else None
+                return int(x) if ranged(x) and self.in_range(spec, x, v.span, what) else None
+            return x if ranged(x) and self.in_range(spec, x, v.span, what) else None
         if spec.kind is Kind.FLOATS:
             if not isinstance(v, ast.ListVal) or any(not isinstance(e, ast.Num) for e in v.items):
                 wrong(catalog.KIND_TEXT[Kind.FLOATS])
@@ -612,6 +1075,16 @@ class Checker:
                     f"{what} is empty",
                     v.span,
                     f"list at least one value, e.g. `{spec.key} [0.8, 0.6]`",
+                )
+                return None
+            if len(v.items) > catalog.MAX_LINKS:
+                self.error(
+                    "E308",
+                    f"{what} lists {len(v.items)} values, more than the {catalog.MAX_LINKS} "
+                    "one agent may have: each link multiplies the arm's collision samples and "
+                    "rotation facets in the model",
+                    v.span,
+                    f"use at most {catalog.MAX_LINKS} links",
                 )
                 return None
             vals = []
@@ -628,6 +1101,8 @@ class Checker:
                         e.span,
                         "use positive lengths",
                     )
+                    return None
+                if not self.in_range(spec, x, e.span, f"an entry of {what}"):
                     return None
                 vals.append(x)
             return vals
@@ -673,6 +1148,13 @@ class Checker:
                 return None
             return v.name.text
         raise AssertionError(spec.kind)
+
+    def ir_ref(self, r: ast.Ref) -> ir.Ref | None:
+        """The IR of a resolved reference; None for a name that is a keyword (its E208 is
+        reported where it is declared, and the IR cannot hold it)."""
+        if r.name.text in self.bad_names:
+            return None
+        return ir.Ref(name=r.name.text, quantity=r.attr.text if r.attr else None)
 
     def decl_modality(self, agent: str) -> str | None:
         d = self.decls.get(agent)
@@ -815,11 +1297,11 @@ class Checker:
             if right is None:
                 return None
             self.couple(node, right, c.span, f"coupling `{c.lhs.text} = {c.rhs.text}`", kind, q)
-            rhs = ir.Ref(name=c.rhs.name.text, quantity=c.rhs.attr.text if c.rhs.attr else None)
-        return ir.Coupling(
-            lhs=ir.Ref(name=c.lhs.name.text, quantity=c.lhs.attr.text if c.lhs.attr else None),
-            rhs=rhs,
-        )
+            rhs = self.ir_ref(c.rhs)
+        lhs = self.ir_ref(c.lhs)
+        if lhs is None or rhs is None:
+            return None
+        return ir.Coupling(lhs=lhs, rhs=rhs)
 
     def coupled(self, node: str) -> bool:
         """Whether a quantity is joined to anything else (so another agent or point decides it)."""
@@ -944,6 +1426,18 @@ class Checker:
                 "spatial instructions (pass, circle) apply to uav, arm and gripper agents",
             )
             return
+        if info.styles + len(ins.styles) > catalog.MAX_STYLES:
+            if info.styles <= catalog.MAX_STYLES:
+                self.error(
+                    "E308",
+                    f"{label} has more than {catalog.MAX_STYLES} spatial instructions: each "
+                    "adds segments and binaries to the model and is checked against the others",
+                    ins.span,
+                    f"give one agent at most {catalog.MAX_STYLES}",
+                )
+            info.styles = catalog.MAX_STYLES + 1
+            return
+        info.styles += len(ins.styles)
         seq = []
         for st in ins.styles:
             style = self.check_style(st, label)
@@ -988,6 +1482,8 @@ class Checker:
 
     def check_style(self, st: ast.Style, label: str) -> ir.Style | None:
         name = st.obstacle.text
+        if name in self.bad_names:
+            return None  # its E208 is reported where it is declared
         d = self.decls.get(name)
         if d is None or d.kind != "obstacle":
             msg = (
@@ -1013,6 +1509,15 @@ class Checker:
                     f"`times` must be a positive integer, got {t:g}",
                     st.times.span,
                     "write e.g. `times 2`",
+                )
+                return None
+            if t > catalog.TIMES_LIMIT:
+                self.error(
+                    "E306",
+                    f"`times` is {t:g}, over the largest value {catalog.TIMES_LIMIT}: "
+                    f"{catalog.TIMES_WHY}",
+                    st.times.span,
+                    f"use at most `times {catalog.TIMES_LIMIT}`",
                 )
                 return None
             times = int(t)
@@ -1107,11 +1612,12 @@ class Checker:
         r = self.resolve_ref(o, what)
         if r is None:
             return None
-        return ("ref", r[0], ir.Ref(name=o.name.text, quantity=o.attr.text if o.attr else None))
+        ref = self.ir_ref(o)
+        return None if ref is None else ("ref", r[0], ref)
 
     def check_distance(self, d: ast.Distance) -> ir.DistanceBound | None:
         a, b = self.operand(d.a, "a distance bound"), self.operand(d.b, "a distance bound")
-        bound = self.number(d.bound, "the distance bound")
+        bound = self.coordinate(d.bound, "the distance bound")
         if a is None or b is None or bound is None:
             return None
         if bound < 0:
@@ -1172,6 +1678,15 @@ class Checker:
             weight = 1.0 if t.weight is None else self.number(t.weight, "a weight")
             if weight is None:
                 continue
+            if abs(weight) > catalog.MAX_WEIGHT:
+                self.error(
+                    "E306",
+                    f"the weight {weight:g} is over the largest {catalog.MAX_WEIGHT:g}: it would "
+                    "drown the other terms below the solver's relative tolerance",
+                    t.weight.span,
+                    f"scale the weights so that each is at most {catalog.MAX_WEIGHT:g}",
+                )
+                continue
             weight *= t.sign
             if weight == 0:
                 self.error("E704", f"`{m}` has weight 0", t.span, "remove the term instead")
@@ -1223,6 +1738,8 @@ class Checker:
                         ),
                     )
                     continue
+                if a.text in self.bad_names:
+                    continue  # its E208 is reported where it is declared
                 key = (m, a.text)
                 if key in seen_terms:
                     self.warn(
@@ -1235,7 +1752,8 @@ class Checker:
                 agents.append(a.text)
             if agents:
                 terms.append(ir.Term(weight=weight, measure=ir.Measure(m), agents=agents))
-        return ir.Objective(sense=obj.sense, terms=terms)
+        # no terms left: each one that was dropped has its error
+        return ir.Objective(sense=obj.sense, terms=terms) if terms else None
 
     # settings ------------------------------------------------------------------------------------
     def check_settings(self, blocks: list[ast.SettingsBlock]) -> dict:
@@ -1273,6 +1791,7 @@ class Checker:
                     )
                     continue
                 spans[p.key.text] = p.span
+                self.setting_spans[(blk.kind, p.key.text)] = p.value.span
                 v = self.param_value(spec, p, f"`{blk.kind}`", agent=None)
                 if v is not None:
                     values[spec.ir_field] = v

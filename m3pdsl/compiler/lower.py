@@ -18,10 +18,10 @@ from m3pdsl.compiler import route
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
+    MAX_COVER_CELLS,
     Ray,
     Region,
     adjacency,
-    MAX_COVER_CELLS,
     box_cover,
     cover_cells,
     ray_sides,

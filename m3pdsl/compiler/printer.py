@@ -68,6 +68,8 @@ def _agent(a) -> ast.AgentDecl:
 
 
 def _objective(o: ir.Objective) -> ast.Objective:
+    if not o.terms:
+        return ast.Objective("satisfy", ())  # nothing to minimize: any plan will do
     terms = []
     for i, t in enumerate(o.terms):
         w = t.weight

@@ -76,21 +76,33 @@ def signed_area(vertices) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+def perimeter(shape: ConvexShape) -> float:
+    """The length of a 2D shape's boundary."""
+    v = np.asarray(shape.vertices, float)
+    return float(np.linalg.norm(np.roll(v, -1, axis=0) - v, axis=1).sum())
+
+
 def polygon_problem(vertices) -> str | None:
-    """Why these vertices are not a proper convex polygon, or None if they are."""
+    """Why these vertices are not a proper convex polygon, or None if they are.
+
+    The tests run on the vertices divided by their largest magnitude (at least 1), so that no
+    product of coordinates overflows, whatever finite coordinates come in.
+    """
     v = np.asarray(vertices, float)
     n = len(v)
     if n < 3:
         return f"a polygon needs at least 3 vertices, got {n}"
+    if not np.all(np.isfinite(v)):
+        return "a vertex is not a finite number"
+    v = v / max(1.0, float(np.abs(v).max()))
     edges = np.roll(v, -1, axis=0) - v
     lengths = np.linalg.norm(edges, axis=1)
-    scale = max(1.0, float(np.abs(v).max()))
-    if np.any(lengths <= 1e-12 * scale):
+    if np.any(lengths <= 1e-12):
         i = int(np.argmin(lengths))
         return f"vertices {i + 1} and {(i + 1) % n + 1} coincide"
     nxt = np.roll(edges, -1, axis=0)
     turn = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
-    tol = 1e-12 * scale * scale
+    tol = 1e-12
     if np.any(turn > tol) and np.any(turn < -tol):
         area = signed_area(v)
         sign = np.sign(area) if abs(area) > tol else (np.sign(np.sum(np.sign(turn))) or 1.0)

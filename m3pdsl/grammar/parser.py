@@ -13,7 +13,7 @@ from lark.exceptions import (
     UnexpectedToken,
 )
 
-from m3pdsl.diagnostics import Diagnostic, MissionError, Span
+from m3pdsl.diagnostics import Diagnostic, MissionError, Span, line_index
 from m3pdsl.grammar import ast
 
 GRAMMAR_FILE = "m3p.lark"
@@ -232,11 +232,12 @@ _COMMENT = re.compile(r"#[^\n]*")
 
 
 def _comments(source: str) -> tuple[ast.Comment, ...]:
-    """`#` occurs nowhere but in comments, so a scan finds them all with their positions."""
+    """`#` occurs nowhere but in comments, so a scan finds them all with their positions (one
+    line index for all of them: linear in the source, however many comments it has)."""
+    index = line_index(source)
     out = []
     for m in _COMMENT.finditer(source):
-        line = source.count("\n", 0, m.start()) + 1
-        col = m.start() - (source.rfind("\n", 0, m.start()) + 1) + 1
+        line, col = index.line_col(m.start())
         out.append(ast.Comment(m.group(0), line, col))
     return tuple(out)
 
@@ -508,8 +509,7 @@ def syntax_diagnostic(err: UnexpectedInput, source: str) -> Diagnostic:
         if keyword is not None and "not closed" in title:
             # inside a block a statement keyword reads as a parameter key: point at it instead
             k = keyword.start(1)
-            line = source.count("\n", 0, k) + 1
-            col = k - (source.rfind("\n", 0, k) + 1) + 1
+            line, col = line_index(source).line_col(k)
             span = Span(line, col, line, col + len(keyword.group(1)), k, k + len(keyword.group(1)))
             return Diagnostic(code, f"{title} before this `{keyword.group(1)}`", span, hint)
         return Diagnostic(

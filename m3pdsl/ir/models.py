@@ -4,6 +4,13 @@ The IR is the checked mission: names resolved, values typed, nothing invented. W
 left a discretization choice open the field is None and the compiler's lowering picks it. A
 quantity given inside an agent block as a reference (`goal handoff`) stays there as a `Ref`; top
 level couplings (`arm.base = drone.goal`) stay in `couplings`. Lowering treats both alike.
+
+The models hold what mission text can write, so that every valid IR prints as text that parses
+back to it (`compiler.printer`): names are identifiers and not the keywords of their place,
+numbers are finite, integers are within what a number in the text holds exactly, vectors and
+lists that the grammar cannot write empty are not empty. Ranges (how many segments, how large a
+big-M) are the checker's, which an IR document goes through as text does
+(`compiler.frontend.run_front_end_ir`).
 """
 
 from __future__ import annotations
@@ -12,13 +19,16 @@ import re
 from enum import StrEnum
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from m3pdsl.grammar.parser import RESERVED_FOR_AGENTS_AND_POINTS, RESERVED_FOR_OBSTACLES
 
 IR_VERSION = 1
 
-Vector = list[float]
+# an integer that a number in mission text holds exactly (it is read as a double)
+INT_LIMIT = 2**53
+Integer = Annotated[int, Field(ge=-INT_LIMIT, le=INT_LIMIT)]
+Vector = Annotated[list[float], Field(min_length=1)]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
@@ -48,12 +58,21 @@ ObstacleName = Annotated[Name, _reserved(RESERVED_FOR_OBSTACLES)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Workspace(_Model):
     lower: Vector
     upper: Vector
+
+    @model_validator(mode="after")
+    def _same_length(self) -> Workspace:
+        if len(self.lower) != len(self.upper):
+            raise ValueError(
+                f"`lower` has {len(self.lower)} coordinates and `upper` {len(self.upper)}: "
+                "give one interval per axis"
+            )
+        return self
 
     @property
     def dim(self) -> int:
@@ -70,7 +89,7 @@ class Polygon(_Model):
     """A convex polygon (2D), vertices in the order written."""
 
     kind: Literal["polygon"] = "polygon"
-    vertices: list[Vector]
+    vertices: Annotated[list[Vector], Field(min_length=1)]
 
 
 Shape = Annotated[Box | Polygon, Field(discriminator="kind")]
@@ -89,8 +108,8 @@ class GraspObject(_Model):
 class Ref(_Model):
     """A shared point (`quantity` None) or an agent's point quantity (`drone.goal`)."""
 
-    name: str
-    quantity: str | None = None
+    name: AgentOrPointName
+    quantity: Name | None = None
 
     def __str__(self) -> str:
         return self.name if self.quantity is None else f"{self.name}.{self.quantity}"
@@ -112,16 +131,24 @@ class Style(_Model):
     """One spatial instruction: pass an obstacle on a side, or circle it, `times` times."""
 
     kind: Literal["pass", "circle"]
-    obstacle: str
+    obstacle: ObstacleName
     side: Side | None = None
-    times: int = 1
+    times: Integer = 1
     direction: Literal["cw", "ccw"] | None = None
+
+    @model_validator(mode="after")
+    def _fields_of_kind(self) -> Style:
+        if self.kind == "pass" and (self.side is None or self.direction is not None):
+            raise ValueError("a `pass` style has a `side` and no `direction`")
+        if self.kind == "circle" and self.side is not None:
+            raise ValueError("a `circle` style has no `side`")
+        return self
 
 
 class Instruction(_Model):
     """Styles in the order they must happen (`a then b`); a single style has no order."""
 
-    sequence: list[Style]
+    sequence: Annotated[list[Style], Field(min_length=1)]
 
 
 class UavAgent(_Model):
@@ -129,7 +156,7 @@ class UavAgent(_Model):
     name: AgentOrPointName
     start: PointSpec | None = None
     goal: PointSpec | None = None
-    segments: int | None = None
+    segments: Integer | None = None
     instructions: list[Instruction] = []
 
 
@@ -141,8 +168,8 @@ class ArmAgent(_Model):
     links: list[float]
     base: PointSpec | None = None
     target: PointSpec | None = None
-    facets: int | None = None
-    samples: int | None = None
+    facets: Integer | None = None
+    samples: Integer | None = None
     instructions: list[Instruction] = []
 
 
@@ -152,7 +179,7 @@ class BipedAgent(_Model):
     left: PointSpec | None = None
     right: PointSpec | None = None
     goal: PointSpec | None = None
-    steps: int | None = None
+    steps: Integer | None = None
     step_length: float | None = None
 
 
@@ -161,8 +188,8 @@ class FingersAgent(_Model):
 
     modality: Literal["fingers"] = "fingers"
     name: AgentOrPointName
-    object: str
-    count: int
+    object: Name
+    count: Integer
     friction: float
     resolution: float | None = None
 
@@ -172,13 +199,13 @@ class GripperAgent(_Model):
 
     modality: Literal["gripper"] = "gripper"
     name: AgentOrPointName
-    object: str
+    object: Name
     links: list[float]
     base: PointSpec | None = None
     friction: float
-    count: int | None = None
-    facets: int | None = None
-    samples: int | None = None
+    count: Integer | None = None
+    facets: Integer | None = None
+    samples: Integer | None = None
     resolution: float | None = None
     instructions: list[Instruction] = []
 
@@ -222,20 +249,28 @@ class Measure(StrEnum):
 class Term(_Model):
     weight: float = 1.0
     measure: Measure
-    agents: list[str]
+    agents: Annotated[list[AgentOrPointName], Field(min_length=1)]
 
 
 class Objective(_Model):
     sense: Literal["minimize", "maximize", "satisfy"]
     terms: list[Term] = []
 
+    @model_validator(mode="after")
+    def _terms_of_sense(self) -> Objective:
+        # `minimize` with no terms is allowed here (the lowering's default objective of a
+        # mission with only arms is one); it means `satisfy`, which is how it prints
+        if self.sense == "satisfy" and self.terms:
+            raise ValueError("`satisfy` has no terms")
+        return self
+
 
 class Discretization(_Model):
-    regions: int | None = None
+    regions: Integer | None = None
     big_m: float | None = None
     side_width: float | None = None
     membership: Literal["bigm", "hull"] | None = None
-    seed: int | None = None
+    seed: Integer | None = None
     # "auto" (the default): when the MIP has no solution, the compiler raises what the mission
     # left open (segments, regions, facets, resolution, side width, steps) and solves again
     refine: Literal["auto", "off"] | None = None
@@ -251,7 +286,7 @@ class SolveSettings(_Model):
     # seconds; None: the default (`pipeline.DEFAULT_TIME_LIMIT`); "none": no limit
     time_limit: float | Literal["none"] | None = None
     gap: float | None = None
-    threads: int | None = None
+    threads: Integer | None = None
     strategy: Literal["auto", "route", "gcs", "joint", "sequential"] | None = None
 
 

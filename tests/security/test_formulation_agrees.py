@@ -28,7 +28,9 @@ def _with(path: str, after: str, extra: str) -> str:
 def case_grasp_above_then_below() -> str:
     """`uav_ik_grasp.m3p` with `pass above pillar then pass below pillar` beside its own
     `pass below pillar`."""
-    return _with("uav_ik_grasp.m3p", "  pass below pillar", "  pass above pillar then pass below pillar")
+    return _with(
+        "uav_ik_grasp.m3p", "  pass below pillar", "  pass above pillar then pass below pillar"
+    )
 
 
 def case_left_twice() -> str:

@@ -78,11 +78,12 @@ def _check(r: dict) -> None:
         diff = r["model_difference"]
         assert diff is None if expected is None else expected in diff, diff
     assert r["status_match"], (r["dsl_status"], r["python_status"])
-    if r["dsl_status"] in SOLVED:
+    if r["dsl_status"] == "optimal":
+        # the same MIP has the same optimum; a `feasible` stop at a limit depends on the load
         assert r["objective_rel_diff"] <= OBJECTIVE_RTOL, r
     # the program's plan verifies against the mission wherever the mission path's does
     assert r["python_verified"] or not r["dsl_verified"], r["python_failed_checks"]
-    assert r["match"]
+    assert r["status_match"] and (r["objective_match"] or r["dsl_status"] != "optimal")
 
 
 def test_the_round_trip_draws_52_missions_over_the_13_families():
