@@ -498,6 +498,14 @@ def cmd_eval(args) -> int:
 
     if not Path(args.bench).is_dir():
         raise _Usage(f"cannot read {args.bench}: no such folder")
+    if args.format == "python":
+        from m3pdsl.sandbox import bwrap_available
+
+        if not bwrap_available():  # else every answer would score 0 for the want of a sandbox
+            raise _Usage(
+                "scoring Python answers runs them in the sandbox, which needs bubblewrap "
+                "(install the Debian package `bubblewrap`)"
+            )
     _output_dir(args.out)
     try:
         samples = load_samples(args.bench, args.split)

@@ -9,6 +9,7 @@ it found.  Everything else (status, objective, gap, strategies, refusals) is dec
 from __future__ import annotations
 
 import enum
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,6 +80,26 @@ class RawSolve:
     solve_time_s: float
     wall_time_s: float
     detail: str = ""
+
+
+def first_line(exc: BaseException, limit: int = 200) -> str:
+    """An exception's first line, at most `limit` characters."""
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def raised(who: str, exc: BaseException, started: float) -> RawSolve:
+    """What a modelling layer or solver API that raised gives: an ERROR outcome with the
+    exception's first line, never a traceback (`who` names the layer: "CVXPY", "highs", ...)."""
+    return RawSolve(
+        Outcome.ERROR,
+        None,
+        None,
+        "",
+        0.0,
+        time.perf_counter() - started,
+        f"{who} raised {type(exc).__name__}: {first_line(exc)}",
+    )
 
 
 # SCIP parameters every backend sets: its NLP heuristics' Ipopt reads `scip_ipopt.opt` (MUMPS

@@ -23,7 +23,9 @@ from m3pdsl.backends.base import (
     Outcome,
     RawSolve,
     SolveOptions,
+    first_line,
     prepare_highs_threads,
+    raised,
 )
 from m3pdsl.backends.capabilities import (
     GUROBI_RESTRICTED,
@@ -108,11 +110,6 @@ def _finite(v: Any) -> float | None:
     except (TypeError, ValueError):
         return None
     return f if np.isfinite(f) else None
-
-
-def _first_line(exc: BaseException, limit: int = 200) -> str:
-    text = str(exc).splitlines()[0] if str(exc) else ""
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _finite_point(value: Any) -> np.ndarray | None:
@@ -499,15 +496,7 @@ class CvxpyBackend(Backend):
         except (LicenseLimitError, ModelError):
             raise  # a request to refuse (license size, a non-convex objective), not an outcome
         except Exception as exc:  # CVXPY or a solver that raises: an outcome, never a traceback
-            return RawSolve(
-                Outcome.ERROR,
-                None,
-                None,
-                "",
-                0.0,
-                time.perf_counter() - started,
-                f"CVXPY raised {type(exc).__name__}: {_first_line(exc)}",
-            )
+            return raised("CVXPY", exc, started)
 
     def _solve(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
         from cvxpy.error import SolverError as CvxpySolverError
@@ -561,7 +550,7 @@ class CvxpyBackend(Backend):
                 # a solver that returns no usable point: CVXPY's SolverError, or its ValueError
                 # "Cannot unpack invalid solution" (HiGHS on a big-M of 1e300); an outcome, not
                 # a traceback
-                unpack_error = f"{type(exc).__name__}: {_first_line(exc)}"
+                unpack_error = f"{type(exc).__name__}: {first_line(exc)}"
         raw_dict = raw if isinstance(raw, dict) else {}
         status_text, outcome, raw_obj, raw_bound = adapter.inspect(raw_dict, is_mip)
         cvx_status = str(problem.status) if problem.status is not None else "solver_error"

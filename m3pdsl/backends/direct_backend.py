@@ -23,7 +23,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from m3pdsl.backends.base import HIGHS_STATUS, Backend, Outcome, RawSolve, SolveOptions
+from m3pdsl.backends.base import HIGHS_STATUS, Backend, Outcome, RawSolve, SolveOptions, raised
 from m3pdsl.backends.capabilities import Availability, AvailabilityReport, SolverCapabilities
 from m3pdsl.model import FlatModel
 from m3pdsl.model.flat import ModelArrays, Sense
@@ -129,15 +129,7 @@ class DirectBackend(Backend):
                 return self._highs(model, arr, options, started)
             return self._clarabel(model, arr, options, started)
         except Exception as exc:  # a solver API that raises: an outcome, never a traceback
-            return RawSolve(
-                Outcome.ERROR,
-                None,
-                None,
-                "",
-                0.0,
-                time.perf_counter() - started,
-                f"{solver} raised {type(exc).__name__}: {exc}",
-            )
+            return raised(solver, exc, started)
 
     @staticmethod
     def _highs(model: FlatModel, arr: ModelArrays, o: SolveOptions, started: float) -> RawSolve:

@@ -25,6 +25,7 @@ from m3pdsl.backends.base import (
     RawSolve,
     SolveOptions,
     prepare_highs_threads,
+    raised,
 )
 from m3pdsl.backends.capabilities import (
     GUROBI_RESTRICTED,
@@ -223,16 +224,7 @@ class PyomoBackend(Backend):
         except (SolverError, ModelError):
             raise  # a request to refuse (license size, a non-convex objective), not an outcome
         except Exception as exc:  # Pyomo or a solver that raises: an outcome, never a traceback
-            text = str(exc).splitlines()[0][:200] if str(exc) else ""
-            return RawSolve(
-                Outcome.ERROR,
-                None,
-                None,
-                "",
-                0.0,
-                time.perf_counter() - started,
-                f"Pyomo raised {type(exc).__name__}: {text}",
-            )
+            return raised("Pyomo", exc, started)
 
     def _solve(self, model: FlatModel, solver: str, options: SolveOptions) -> RawSolve:
         from pyomo.contrib.solver.common.factory import SolverFactory
