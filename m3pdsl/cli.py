@@ -151,16 +151,21 @@ def cmd_fmt(args) -> int:
             if path != "-":
                 _output(path, what="formatted file")
     for path in args.files:
-        source, name = _read(path, what="mission")
+        try:
+            source, name = _read(path, what="mission")
+        except _Usage as err:  # the other files are still formatted; exit 2 wins
+            print(f"m3p: {err}", file=sys.stderr)
+            status = EXIT_USAGE
+            continue
         text, res = _format_source(source, name)
         if text is None:
             print(render_all(res.diagnostics, source, name), file=sys.stderr)
-            status = EXIT_MISSION_ERROR
+            status = max(status, EXIT_MISSION_ERROR)
             continue
         if args.check:
             if text != source:
                 print(f"{name}: not formatted", file=sys.stderr)
-                status = EXIT_MISSION_ERROR
+                status = max(status, EXIT_MISSION_ERROR)
         elif args.in_place and path != "-" and not name.endswith(".json"):
             if text != source:
                 _write(path, text)

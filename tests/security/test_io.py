@@ -70,6 +70,15 @@ def test_check_a_fifo_does_not_block(tmp_path):
     assert one_line(proc.stderr) == f"m3p: {fifo}: not a regular file (a FIFO)"
 
 
+def test_fmt_goes_on_past_a_file_it_cannot_read(tmp_path):
+    fifo = tmp_path / "f.m3p"
+    os.mkfifo(fifo)
+    proc = m3p("fmt", fifo, EXAMPLE, timeout=30)
+    assert proc.returncode == 2  # a usage error wins over the formatted file's 0
+    assert one_line(proc.stderr) == f"m3p: {fifo}: not a regular file (a FIFO)"
+    assert proc.stdout.startswith(EXAMPLE.read_text().splitlines()[0])
+
+
 def test_folders_and_sockets_are_not_missions(tmp_path):
     proc = m3p("check", tmp_path)
     assert proc.returncode == 2
