@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from m3pdsl.compiler import route
+from m3pdsl.compiler import catalog, route
 from m3pdsl.geometry import shapes
 from m3pdsl.geometry.objects import Contacts, sample_boundary
 from m3pdsl.geometry.regions import (
@@ -182,18 +182,17 @@ ROUTE_SLACK = 1.5  # a UAV's default segments: at least this many per region its
 
 
 def default_segments(agent: ir.UavAgent) -> int:
-    """Enough segments for the route: a base, plus room for each side box and ring turn."""
-    n = 6
-    for ins in agent.instructions:
-        for s in ins.sequence:
-            n += 3 * s.times if s.kind == "pass" else 5 * s.times
-    return n
+    """Enough segments for the route: a base, plus room for each side box and ring turn
+    (`catalog.default_segment_count`, which the checker's model estimate reads too)."""
+    return catalog.default_segment_count(
+        [(s.kind, s.times) for ins in agent.instructions for s in ins.sequence]
+    )
 
 
 def region_count(mission: ir.Mission) -> int:
     """The safe regions lowering asks for when the mission gives no `discretize { regions }`:
-    two per obstacle or object, and four more."""
-    return max(4, 2 * (len(mission.obstacles) + len(mission.objects)) + 4)
+    two per obstacle or object, and four more (`catalog.default_region_count`)."""
+    return catalog.default_region_count(len(mission.obstacles), len(mission.objects))
 
 
 def region_source(mission: ir.Mission) -> str:
@@ -421,7 +420,11 @@ def lower(
             upper_b,
             obs_list,
             chain_seeds,
-            max_regions=max(4, 2 * len(obs_list) + 4) if disc.regions is None else disc.regions,
+            max_regions=(
+                catalog.default_region_count(len(obs_list), 0)
+                if disc.regions is None
+                else disc.regions
+            ),
             rng_seed=disc.seed or 0,
             deadline=deadline,
         )
@@ -876,7 +879,7 @@ def _lower_biped(
             else float(np.linalg.norm(np.subtract(ws.upper, ws.lower)))
         )
         # a sideways walk covers about half a step per step: room for that, and two spare
-        n = 2 + 2 * math.ceil(far / step) + 2
+        n = catalog.default_step_count(far, step)
     fs = footstep.add_footsteps(
         model,
         a.name,

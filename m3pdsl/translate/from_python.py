@@ -34,6 +34,7 @@ import ast
 from dataclasses import dataclass, field
 from typing import Any
 
+from m3pdsl.compiler.catalog import default_region_count
 from m3pdsl.ir import models as ir
 
 _OBJECTIVE = {
@@ -713,9 +714,9 @@ class _Interpreter:
         main = self.discretization.get("regions")
         if self.chain_regions is None or main is None or self.chain_regions == main:
             return
-        if main == max(4, 2 * (n_obstacles + n_objects) + 4) and self.chain_regions == max(
-            4, 2 * n_obstacles + 4
-        ):
+        if main == default_region_count(
+            n_obstacles, n_objects
+        ) and self.chain_regions == default_region_count(n_obstacles, 0):
             del self.discretization["regions"]
 
     def _workspace_without_regions(self) -> tuple[list[float], list[float]]:

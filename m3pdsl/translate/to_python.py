@@ -39,6 +39,7 @@ import math
 
 import numpy as np
 
+from m3pdsl.compiler.catalog import default_region_count
 from m3pdsl.compiler.lower import (
     DEFAULT_SAMPLES,
     DEFAULT_SIDE_WIDTH,
@@ -563,8 +564,7 @@ class _Translator:
         )
 
     def num_regions(self) -> int:
-        blocked = len(self.m.obstacles) + len(self.m.objects)
-        return self.disc.regions or max(4, 2 * blocked + 4)
+        return self.disc.regions or default_region_count(len(self.m.obstacles), len(self.m.objects))
 
     def chain_needed(self) -> bool:
         return bool(self.holding)
@@ -605,7 +605,7 @@ class _Translator:
 
     def chain_num_regions(self) -> int:
         """The IRIS regions of the chains' set (the compiler's count: obstacles only)."""
-        return self.disc.regions or max(4, 2 * len(self.m.obstacles) + 4)
+        return self.disc.regions or default_region_count(len(self.m.obstacles), 0)
 
     def has_styles(self) -> bool:
         return bool(self.main_styles() or self.chain_styles())
