@@ -448,25 +448,84 @@ def _names(text: str | None) -> list[str] | None:
     return None if text is None else [x.strip() for x in text.split(",") if x.strip()]
 
 
+def _sizes(text: str | None) -> dict | None:
+    """`grpo=100,eval=50,sft=20,ood=10` -> the split sizes `generate_bench` takes."""
+    if text is None:
+        return None
+    out = {}
+    for part in _names(text) or []:
+        name, eq, value = part.partition("=")
+        name = name.strip()
+        if not eq or name not in ("grpo", "eval", "sft", "ood"):
+            raise _Usage(f"--sizes {text!r}: give SPLIT=N items, SPLIT one of grpo, eval, sft, ood")
+        try:
+            out[name] = int(value)
+        except ValueError:
+            raise _Usage(f"--sizes {text!r}: {value!r} is not a count") from None
+        if out[name] < 0:
+            raise _Usage(f"--sizes {text!r}: counts are 0 or more")
+    return out
+
+
+@contextlib.contextmanager
+def _executor_for(args, timeout: float | None = None):
+    """The executor `--executor`/`--address` ask for (None for the local pool of bench
+    generate and oracle, which keep their process pool)."""
+    if args.executor == "local":
+        if args.address is not None:
+            raise _Usage("--address is for --executor ray")
+        yield None
+        return
+    from m3pdsl.executors import RayExecutor
+
+    try:
+        ex = RayExecutor(args.workers, timeout, address=args.address)
+    except (RuntimeError, ConnectionError, ValueError) as err:
+        raise _Usage(f"--executor ray: {err}") from None
+    try:
+        yield ex
+    finally:
+        ex.close()
+
+
 def cmd_bench_generate(args) -> int:
     from m3pdsl.bench.generate import generate_bench
+    from m3pdsl.bench.parallel import using
 
     _output_dir(args.out)
+    sizes = _sizes(args.sizes)
+    shard = _shard(args.shard)
     try:
-        manifest = generate_bench(
-            args.out,
-            args.seed,
-            workers=args.workers,
-            limit=args.limit,
-            families=_names(args.families),
-            splits=_names(args.splits),
-            time_limit=args.time_limit,
-            gap=args.gap,
-            progress=sys.stderr.isatty(),
-        )
+        with _executor_for(args) as ex, using(ex):
+            manifest = generate_bench(
+                args.out,
+                args.seed,
+                workers=args.workers,
+                limit=args.limit,
+                families=_names(args.families),
+                splits=_names(args.splits),
+                time_limit=args.time_limit,
+                gap=args.gap,
+                sizes=sizes,
+                shard=shard,
+                progress=sys.stderr.isatty(),
+            )
     except ValueError as err:
         raise _Usage(str(err)) from None
     return EXIT_OK if not manifest["failed"] else EXIT_MISSION_ERROR
+
+
+def _shard(text: str | None) -> tuple[int, int] | None:
+    """`--shard K/N`: the K-th of N slices (1 <= K <= N), or None."""
+    if text is None:
+        return None
+    k, sep, n = text.partition("/")
+    if not sep or not k.strip().isdigit() or not n.strip().isdigit():
+        raise _Usage(f"--shard wants K/N (e.g. 2/4), got {text!r}")
+    k_i, n_i = int(k), int(n)
+    if not 1 <= k_i <= n_i:
+        raise _Usage(f"--shard wants 1 <= K <= N, got {text!r}")
+    return k_i, n_i
 
 
 def cmd_bench_oracle(args) -> int:
@@ -475,15 +534,18 @@ def cmd_bench_oracle(args) -> int:
     if not Path(args.dir).is_dir():
         raise _Usage(f"cannot read {args.dir}: no such folder")
     _output(args.json, stdout=True, what="results")
+    from m3pdsl.bench.parallel import using
+
     try:
-        results = run_oracle(
-            args.dir,
-            args.split,
-            workers=args.workers,
-            time_limit=args.time_limit,
-            programs=args.programs,
-            progress=sys.stderr.isatty(),
-        )
+        with _executor_for(args) as ex, using(ex):
+            results = run_oracle(
+                args.dir,
+                args.split,
+                workers=args.workers,
+                time_limit=args.time_limit,
+                programs=args.programs,
+                progress=sys.stderr.isatty(),
+            )
     except (ValueError, FileNotFoundError) as err:
         raise _Usage(str(err)) from None
     if args.json:
@@ -549,8 +611,12 @@ def cmd_eval(args) -> int:
             batch_size=args.batch_size,
             concurrency=args.concurrency,
         )
+        if args.executor == "local" and args.address is not None:
+            raise _Usage("--address is for --executor ray")
         kw = dict(
             workers=args.workers,
+            executor=args.executor,
+            address=args.address,
             memory=None if args.worker_memory is None else args.worker_memory << 20,
             time_limit=args.time_limit,
             timeout=args.timeout,
@@ -712,6 +778,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-limit", type=float, default=10.0, metavar="S", help="per reference solve"
     )
     q.add_argument("--gap", type=float, default=0.01, help="relative MIP gap of the references")
+    q.add_argument(
+        "--sizes",
+        metavar="SPLIT=N,...",
+        help="split sizes (grpo, eval, sft, ood: each held-out split), e.g. grpo=100,eval=50",
+    )
+    q.add_argument(
+        "--shard",
+        metavar="K/N",
+        help="make only the K-th of N contiguous slices of each split; the N shards' files, "
+        "concatenated in shard order, are the whole bench's byte for byte",
+    )
+    q.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the solves run: this host's processes (default) or a Ray cluster",
+    )
+    q.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
+        "from this node (RAY_ADDRESS), else a local one)",
+    )
     q.set_defaults(func=cmd_bench_generate)
     q = bench.add_parser(
         "oracle",
@@ -728,6 +817,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="also run each reference program in the sandbox and verify its plan",
     )
     q.add_argument("--json", metavar="OUT.json", help="write the per-sample results")
+    q.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the solves run: this host's processes (default) or a Ray cluster",
+    )
+    q.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
+        "from this node (RAY_ADDRESS), else a local one)",
+    )
     q.set_defaults(func=cmd_bench_oracle)
 
     p = sub.add_parser(
@@ -757,6 +858,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shots", type=int, default=0, metavar="K", help="in-context examples (sft)")
     p.add_argument("--no-environment", action="store_true", help="leave the ENVIRONMENT block out")
     p.add_argument("--workers", type=int, default=2, help="scoring processes (default 2)")
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the scorings run: this host's processes (default) or a Ray cluster",
+    )
+    p.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
+        "from this node (RAY_ADDRESS), else a local one)",
+    )
     p.add_argument(
         "--worker-memory",
         type=int,

@@ -306,6 +306,8 @@ def train_grpo(
     reward_workers: int = 2,
     reward_time_limit: float = REWARD_TIME_LIMIT,
     reward_timeout: float = REWARD_TIMEOUT,
+    reward_executor: str = "local",
+    reward_address: str | None = None,
     use_vllm: bool = False,
     vllm_mode: str = "colocate",
     grammar: bool = False,
@@ -346,7 +348,12 @@ def train_grpo(
     )
     own = scorer is None
     scorer = scorer or RewardScorer(
-        fmt, workers=reward_workers, time_limit=reward_time_limit, timeout=reward_timeout
+        fmt,
+        workers=reward_workers,
+        time_limit=reward_time_limit,
+        timeout=reward_timeout,
+        executor=reward_executor,
+        address=reward_address,
     )
     ds = train_dataset.remove_columns(
         [
@@ -426,6 +433,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reward-workers", type=int, default=2)
     p.add_argument("--reward-time-limit", type=float, default=REWARD_TIME_LIMIT)
     p.add_argument("--reward-timeout", type=float, default=REWARD_TIMEOUT)
+    p.add_argument(
+        "--reward-executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where rewards are scored: this host's workers, or a Ray cluster every rank shares",
+    )
+    p.add_argument("--reward-address", default=None, help="the Ray cluster's HOST:PORT")
     p.add_argument("--use-vllm", action="store_true", help="generate with vLLM")
     p.add_argument("--vllm-mode", default="colocate", choices=("colocate", "server"))
     p.add_argument("--vllm-server-base-url", default=None, help="server mode: the server's URL")
@@ -473,6 +487,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         reward_workers=a.reward_workers,
         reward_time_limit=a.reward_time_limit,
         reward_timeout=a.reward_timeout,
+        reward_executor=a.reward_executor,
+        reward_address=a.reward_address,
         use_vllm=a.use_vllm,
         vllm_mode=a.vllm_mode,
         grammar=a.grammar,

@@ -23,8 +23,9 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from m3pdsl.executors import Executor, make_executor
 from m3pdsl.lm.numbers import relexicalize
-from m3pdsl.lm.pool import KillablePool, score_many
+from m3pdsl.lm.pool import score_many
 
 # The four rewards in the paper's order, with the score field each reads and its paper weight.
 REWARDS: tuple[tuple[str, str, float], ...] = (
@@ -57,7 +58,9 @@ class RewardScorer:
 
     `time_limit` is the solver's limit (a solve past it returns its best plan or none);
     `timeout` is the wall-clock limit of one whole scoring in the pool (default
-    `2 * time_limit + 30`, as `score_many`). `cache_size` bounds the cache (least recently
+    `2 * time_limit + 30`, as `score_many`). `executor` is where the scoring runs: "local"
+    (this host's `KillablePool`) or "ray" (one Ray cluster, at `address`, serving every
+    trainer rank; `m3pdsl.executors.RayExecutor`), same limits, same scores. `cache_size` bounds the cache (least recently
     used out first): GRPO repeats a prompt `num_generations` times and a converged policy
     repeats its answers, so hits are common, but nothing older than a few steps is needed.
     """
@@ -71,25 +74,31 @@ class RewardScorer:
         timeout: float | None = None,
         cache_size: int = 4096,
         isolation: str = "auto",
+        executor: str = "local",
+        address: str | None = None,
     ):
         self.fmt = fmt
         self.workers = workers
         self.time_limit = time_limit
         self.timeout = timeout if timeout is not None else 2 * time_limit + 30
         self.isolation = isolation
+        self.executor = executor  # "local" (this host) or "ray" (`m3pdsl.executors`)
+        self.address = address
         self.cache_size = cache_size
         self._cache: OrderedDict[tuple[str, str], dict] = OrderedDict()
         self._samples: dict[str, dict] = {}
-        self._pool: KillablePool | None = None
+        self._pool: Executor | None = None
         self.stats = {"scored": 0, "cache_hits": 0, "timeouts": 0, "crashes": 0, "seconds": 0.0}
 
     # -- scoring ------------------------------------------------------------------------------
 
     @property
-    def pool(self) -> KillablePool:
+    def pool(self) -> Executor:
         """The warm pool, started on first use (spawned workers import the solver stack once)."""
         if self._pool is None:
-            self._pool = KillablePool(self.workers, self.timeout)
+            self._pool = make_executor(
+                self.executor, self.workers, self.timeout, address=self.address
+            )
         return self._pool
 
     def _sample(self, sample_json: str | dict) -> dict:

@@ -526,6 +526,22 @@ def _versions() -> dict:
     return out
 
 
+def shard_tasks(tasks: list[Task], k: int, n: int) -> list[Task]:
+    """Shard `k` of `n` (1-based) of `tasks`: the `k`-th of `n` contiguous slices of each split,
+    in order, so the shards' split files, concatenated in shard order, are the whole bench's
+    (each sample depends on the seed and its index alone)."""
+    if not (isinstance(k, int) and isinstance(n, int) and 1 <= k <= n):
+        raise ValueError(f"a shard is K/N with 1 <= K <= N, got {k}/{n}")
+    by_split: dict[str, list[Task]] = defaultdict(list)
+    for t in tasks:
+        by_split[t.split].append(t)
+    keep = set()
+    for group in by_split.values():
+        lo, hi = len(group) * (k - 1) // n, len(group) * k // n
+        keep.update(t.index for t in group[lo:hi])
+    return [t for t in tasks if t.index in keep]
+
+
 def _config(seed: int, time_limit: float, gap: float | None, sizes: dict) -> dict:
     return {
         "seed": seed,
@@ -699,11 +715,15 @@ def generate_bench(
     time_limit: float = TIME_LIMIT,
     gap: float | None = GAP,
     sizes: dict | None = None,
+    shard: tuple[int, int] | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict:
     """Generate the bench (or the `limit` first samples of each split) into `out_dir`; the
-    manifest it writes is returned. `sizes` overrides `build_plan`'s (grpo, eval, sft, ood)."""
+    manifest it writes is returned. `sizes` overrides `build_plan`'s (grpo, eval, sft, ood).
+    `shard` (K, N) makes only the K-th of N contiguous slices of each split (`shard_tasks`):
+    the N shards' split files, concatenated in shard order, are the whole bench's, byte for
+    byte, whatever machine made each."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -712,7 +732,9 @@ def generate_bench(
     sizes = {"grpo": GRPO_SIZE, "eval": EVAL_SIZE, "sft": SFT_SIZE, "ood": OOD_SIZE} | (sizes or {})
     plan = build_plan(**sizes)
     tasks = select(plan, limit, families, splits)
-    config = _config(seed, time_limit, gap, sizes)
+    if shard is not None:
+        tasks = shard_tasks(tasks, *shard)
+    config = _config(seed, time_limit, gap, sizes) | ({"shard": list(shard)} if shard else {})
     progress_path = out / "progress.jsonl"
     done = _load_progress(progress_path, config)
     if done:

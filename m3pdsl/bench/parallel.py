@@ -7,14 +7,34 @@ worker, then a check that the parent did not die before it was set), and an inte
 (an exception, Ctrl-C, the consumer stopping) kills them rather than waiting for the queued
 tasks. multiprocessing's resource tracker then exits on its own: it runs until every process
 holding its pipe (the parent and the workers) is gone.
+
+An `m3pdsl.executors.Executor` (a Ray cluster, say) takes the map instead where one is given,
+or set for a block with `using(executor)` (how `m3p bench generate --executor ray` reaches the
+generator's map): its tasks have no time limit here (each solve has its own), and a task that
+fails in the executor (its worker crashed) raises, as it would in the local pool.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import signal
 from collections.abc import Callable, Iterator
 from typing import Any
+
+_EXECUTOR: contextvars.ContextVar[Any] = contextvars.ContextVar("m3p_executor", default=None)
+
+
+@contextlib.contextmanager
+def using(executor: Any) -> Iterator[None]:
+    """Run every `map_unordered` of the block on `executor` (None: the local pool)."""
+    token = _EXECUTOR.set(executor)
+    try:
+        yield
+    finally:
+        _EXECUTOR.reset(token)
+
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
@@ -47,11 +67,13 @@ def map_unordered(
     workers: int,
     progress: bool,
     description: str,
+    executor: Any = None,
 ) -> Iterator[dict]:
     """Yield `fn(a)` for each of `args` as it finishes: in this process when `workers <= 1`,
     else in a pool of `workers` spawned processes (HiGHS's banner kept off their stdout; see
     the module docstring for how they end). With `progress`, a rich bar labelled `description`
-    counts the results."""
+    counts the results. With an `executor` (or one set by `using`), the tasks run there (each
+    result is still yielded as it finishes; callers key them by index)."""
     from contextlib import nullcontext
 
     bar: Any = nullcontext()
@@ -66,7 +88,13 @@ def map_unordered(
         )
     with bar as p:
         job = p.add_task(description, total=len(args)) if p is not None else None
-        results = map(fn, args) if workers <= 1 else _pooled(fn, args, workers)
+        executor = executor if executor is not None else _EXECUTOR.get()
+        if executor is not None:
+            results = _executed(fn, args, executor)
+        elif workers <= 1:
+            results = map(fn, args)
+        else:
+            results = _pooled(fn, args, workers)
         try:
             for res in results:
                 if p is not None:
@@ -74,6 +102,18 @@ def map_unordered(
                 yield res
         finally:  # the pool's own cleanup now, not when the generator is collected
             getattr(results, "close", lambda: None)()
+
+
+def _executed(fn, args: list, executor: Any) -> Iterator[dict]:
+    saved = executor.timeout
+    executor.timeout = None  # a generation or an oracle solve carries its own limits
+    try:
+        for _, outcome, value in executor.imap(fn, [(a,) for a in args]):
+            if outcome != "ok":
+                raise RuntimeError(f"a task failed in the executor ({outcome}): {value}")
+            yield value
+    finally:
+        executor.timeout = saved
 
 
 def _pooled(fn, args: list, workers: int) -> Iterator[dict]:
@@ -101,4 +141,4 @@ def _pooled(fn, args: list, workers: int) -> Iterator[dict]:
                 proc.join(5)
 
 
-__all__ = ["die_with_parent", "map_unordered"]
+__all__ = ["die_with_parent", "map_unordered", "using"]

@@ -20,7 +20,8 @@ from typing import Any
 
 from m3pdsl.evaluate.generators import Answer, Generator
 from m3pdsl.evaluate.metrics import compute_metrics, mean_over_runs
-from m3pdsl.lm.pool import KillablePool, score_many
+from m3pdsl.executors import Executor, make_executor
+from m3pdsl.lm.pool import score_many
 from m3pdsl.lm.prompt import messages, target, user_message
 
 Key = tuple[str, str]  # (sample id, answer text): what a score depends on within one evaluation
@@ -87,14 +88,18 @@ def evaluate(
     examples: Sequence[dict] = (),
     environment: bool = True,
     system: str | None = None,
-    pool: KillablePool | None = None,
+    pool: Executor | None = None,
     scores: dict[Key, dict] | None = None,
     memory: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
 ) -> EvalResult:
     """Generate and score an answer for each sample (the first `limit`). `time_limit` is the
     solver's, `timeout` (default `2 * time_limit + 30`) the wall-clock limit of one scoring,
     `memory` the address space of a scoring worker in bytes (`KillablePool`; None: its default).
-    Pass a `pool` to keep its workers warm across runs (it is left open; `workers` and
+    `executor` is where the scoring runs ("local": this host's `KillablePool`; "ray": a Ray
+    cluster at `address`, `m3pdsl.executors`), with the same limits and the same scores.
+    Pass a `pool` (any `Executor`) to keep its workers warm across runs (it is left open; `workers` and
     `memory` are then its own). `scores` maps (sample id, answer text) to a score already made
     with the same format and limits: such an answer is not scored again, and every new score is
     added."""
@@ -110,7 +115,7 @@ def evaluate(
     gen_s = 0.0
     own_pool = pool is None and bool(todo)
     if own_pool:
-        pool = KillablePool(workers, scoring_limit, memory)
+        pool = make_executor(executor, workers, scoring_limit, memory, address)
     scorer = ThreadPoolExecutor(1, thread_name_prefix="m3p-score")
     pending: list[tuple[Future, list[Key], list[Key], list[Answer]]] = []
     known = scores if scores is not None else {}
@@ -210,8 +215,10 @@ def evaluate_runs(
     workers: int = 2,
     time_limit: float = 30.0,
     timeout: float | None = None,
-    pool: KillablePool | None = None,
+    pool: Executor | None = None,
     memory: int | None = None,
+    executor: str = "local",
+    address: str | None = None,
     **kw: Any,
 ) -> dict[str, Any]:
     """The paper's protocol: one evaluation per sampling seed (the generator's `seed`), reported
@@ -227,7 +234,7 @@ def evaluate_runs(
         raise ValueError("greedy decoding gives the same answers every run: sample to repeat runs")
     scoring_limit = timeout if timeout is not None else 2 * time_limit + 30
     own_pool = pool is None
-    pool = pool or KillablePool(workers, scoring_limit, memory)
+    pool = pool or make_executor(executor, workers, scoring_limit, memory, address)
     runs: list[EvalResult] = []
     scores: dict[Key, dict] = {}  # a sampled answer often repeats across runs: scored once
     first_seed = generator.seed
