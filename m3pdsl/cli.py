@@ -467,6 +467,22 @@ def _sizes(text: str | None) -> dict | None:
     return out
 
 
+def _executor_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """`--executor local|ray` and `--address`, as bench generate, bench oracle and eval take them."""
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help=f"where the {what} run: this host's processes (default) or a Ray cluster",
+    )
+    p.add_argument(
+        "--address",
+        metavar="HOST:PORT",
+        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
+        "from this node (RAY_ADDRESS), else a local one)",
+    )
+
+
 @contextlib.contextmanager
 def _executor_for(args, timeout: float | None = None):
     """The executor `--executor`/`--address` ask for (None for the local pool of bench
@@ -789,18 +805,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="make only the K-th of N contiguous slices of each split; the N shards' files, "
         "concatenated in shard order, are the whole bench's byte for byte",
     )
-    q.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="where the solves run: this host's processes (default) or a Ray cluster",
-    )
-    q.add_argument(
-        "--address",
-        metavar="HOST:PORT",
-        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
-        "from this node (RAY_ADDRESS), else a local one)",
-    )
+    _executor_arguments(q, "solves")
     q.set_defaults(func=cmd_bench_generate)
     q = bench.add_parser(
         "oracle",
@@ -817,18 +822,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also run each reference program in the sandbox and verify its plan",
     )
     q.add_argument("--json", metavar="OUT.json", help="write the per-sample results")
-    q.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="where the solves run: this host's processes (default) or a Ray cluster",
-    )
-    q.add_argument(
-        "--address",
-        metavar="HOST:PORT",
-        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
-        "from this node (RAY_ADDRESS), else a local one)",
-    )
+    _executor_arguments(q, "solves")
     q.set_defaults(func=cmd_bench_oracle)
 
     p = sub.add_parser(
@@ -858,18 +852,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shots", type=int, default=0, metavar="K", help="in-context examples (sft)")
     p.add_argument("--no-environment", action="store_true", help="leave the ENVIRONMENT block out")
     p.add_argument("--workers", type=int, default=2, help="scoring processes (default 2)")
-    p.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="where the scorings run: this host's processes (default) or a Ray cluster",
-    )
-    p.add_argument(
-        "--address",
-        metavar="HOST:PORT",
-        help="the Ray cluster's head (with --executor ray; default: a running cluster found "
-        "from this node (RAY_ADDRESS), else a local one)",
-    )
+    _executor_arguments(p, "scorings")
     p.add_argument(
         "--worker-memory",
         type=int,
